@@ -1,1 +1,63 @@
-fn main() {}
+//! `maskcontrol`: one command line for data preparation, training, generation and evaluation.
+
+mod backend;
+mod commands;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "maskcontrol", version, about = "MaskControl: controllable text-to-motion generation (ICCV 2025) on Burn")]
+struct Cli {
+    /// Compute backend for the tensor work (models, differentiable motion maths).
+    #[arg(long, global = true, value_enum, default_value_t = backend::Backend::Cpu)]
+    backend: backend::Backend,
+    /// Worker threads for CPU work (default: all cores).
+    #[arg(long, global = true)]
+    threads: Option<usize>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Build training data from motion-capture files.
+    #[command(subcommand)]
+    Prepare(commands::prepare::Prepare),
+    /// Inspect a HumanML3D-layout dataset.
+    #[command(subcommand)]
+    Dataset(commands::dataset::Dataset),
+    /// Convert, compare and view single motions.
+    #[command(subcommand)]
+    Motion(commands::motion::Motion),
+    /// List the compiled-in backends and check that the chosen one runs.
+    Backends,
+}
+
+fn main() -> ExitCode {
+    // Bad input must end in a clear message, never in a backtrace; a panic is a bug.
+    std::panic::set_hook(Box::new(|info| {
+        eprintln!("internal error (a bug, please report it): {info}");
+    }));
+    let cli = Cli::parse();
+    if let Some(n) = cli.threads {
+        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global() {
+            eprintln!("error: cannot set {n} threads: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
+    let result = match cli.command {
+        Command::Prepare(c) => commands::prepare::run(c),
+        Command::Dataset(c) => commands::dataset::run(c),
+        Command::Motion(c) => commands::motion::run(c),
+        Command::Backends => backend::check(cli.backend),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

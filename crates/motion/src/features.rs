@@ -65,7 +65,7 @@ impl Joints {
     /// From a flat row-major `frames x 22 x 3` buffer.
     pub fn from_flat(data: &[f32]) -> Result<Self, MotionError> {
         let per = NUM_JOINTS * 3;
-        if data.len() % per != 0 {
+        if !data.len().is_multiple_of(per) {
             return Err(MotionError::Shape(format!(
                 "{} values is not a whole number of 22x3 frames",
                 data.len()
@@ -95,7 +95,7 @@ impl Features {
 
     /// From a flat row-major `frames x 263` buffer.
     pub fn from_flat(data: &[f32]) -> Result<Self, MotionError> {
-        if data.len() % FEATURE_DIM != 0 {
+        if !data.len().is_multiple_of(FEATURE_DIM) {
             return Err(MotionError::Shape(format!(
                 "{} values is not a whole number of 263-d frames",
                 data.len()
@@ -207,27 +207,63 @@ impl Normalizer {
         Features { frames }
     }
 
-    /// HumanML3D's statistics over a set of clips: the per-dimension mean, and a std that is
-    /// averaged within each feature group (so that, e.g., every ric coordinate has the same
-    /// scale), as its `cal_mean_variance` does.
+    /// HumanML3D's statistics over a set of clips (see [`FeatureMoments`]).
     pub fn from_clips<'a>(clips: impl IntoIterator<Item = &'a Features>) -> Result<Self, MotionError> {
-        let mut sum = [0.0f64; FEATURE_DIM];
-        let mut sum_sq = [0.0f64; FEATURE_DIM];
-        let mut n = 0usize;
+        let mut moments = FeatureMoments::default();
         for clip in clips {
-            for f in &clip.frames {
-                for i in 0..FEATURE_DIM {
-                    sum[i] += f[i];
-                    sum_sq[i] += f[i] * f[i];
-                }
-                n += 1;
+            moments.add(clip);
+        }
+        moments.normalizer()
+    }
+}
+
+/// Running sums for dataset statistics, mergeable across threads.
+#[derive(Clone, Debug)]
+pub struct FeatureMoments {
+    sum: [f64; FEATURE_DIM],
+    sum_sq: [f64; FEATURE_DIM],
+    frames: usize,
+}
+
+impl Default for FeatureMoments {
+    fn default() -> Self {
+        Self { sum: [0.0; FEATURE_DIM], sum_sq: [0.0; FEATURE_DIM], frames: 0 }
+    }
+}
+
+impl FeatureMoments {
+    pub fn add(&mut self, clip: &Features) {
+        for f in &clip.frames {
+            for ((s, q), x) in self.sum.iter_mut().zip(self.sum_sq.iter_mut()).zip(f) {
+                *s += x;
+                *q += x * x;
             }
         }
-        if n == 0 {
+        self.frames += clip.len();
+    }
+
+    pub fn merge(mut self, other: &Self) -> Self {
+        for i in 0..FEATURE_DIM {
+            self.sum[i] += other.sum[i];
+            self.sum_sq[i] += other.sum_sq[i];
+        }
+        self.frames += other.frames;
+        self
+    }
+
+    pub fn frames(&self) -> usize {
+        self.frames
+    }
+
+    /// The per-dimension mean, and a std averaged within each feature group (so that, e.g.,
+    /// every ric coordinate has the same scale), as HumanML3D's `cal_mean_variance` computes.
+    pub fn normalizer(&self) -> Result<Normalizer, MotionError> {
+        let n = self.frames as f64;
+        if self.frames == 0 {
             return Err(MotionError::Shape("no frames to compute statistics from".into()));
         }
-        let mean: Vec<f64> = sum.iter().map(|s| s / n as f64).collect();
-        let var: Vec<f64> = (0..FEATURE_DIM).map(|i| (sum_sq[i] / n as f64 - mean[i] * mean[i]).max(0.0)).collect();
+        let mean: Vec<f64> = self.sum.iter().map(|s| s / n).collect();
+        let var: Vec<f64> = (0..FEATURE_DIM).map(|i| (self.sum_sq[i] / n - mean[i] * mean[i]).max(0.0)).collect();
         let mut std = vec![0.0f32; FEATURE_DIM];
         for (_, range) in GROUPS {
             let group = range.clone().map(|i| var[i].sqrt()).sum::<f64>() / range.len() as f64;
@@ -237,7 +273,7 @@ impl Normalizer {
                 std[i] = group as f32;
             }
         }
-        Self::new(mean.iter().map(|m| *m as f32).collect(), std)
+        Normalizer::new(mean.iter().map(|m| *m as f32).collect(), std)
     }
 }
 

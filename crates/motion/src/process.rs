@@ -144,11 +144,11 @@ fn inverse_kinematics(p: &[Pose], facing: Facing) -> Result<Vec<[Quat; NUM_JOINT
 /// (HumanML3D `qfix`): keeps the 6D features and the root turn continuous.
 fn fix_sign_flips(mut q: Vec<[Quat; NUM_JOINTS]>) -> Vec<[Quat; NUM_JOINTS]> {
     for t in 1..q.len() {
-        for j in 0..NUM_JOINTS {
-            let (a, b) = (q[t - 1][j], q[t][j]);
-            let d: f64 = (0..4).map(|k| a[k] * b[k]).sum();
+        let (before, after) = q.split_at_mut(t);
+        for (prev, cur) in before[t - 1].iter().zip(after[0].iter_mut()) {
+            let d: f64 = prev.iter().zip(cur.iter()).map(|(a, b)| a * b).sum();
             if d < 0.0 {
-                q[t][j] = b.map(|x| -x);
+                *cur = cur.map(|x| -x);
             }
         }
     }

@@ -60,13 +60,14 @@ fn tensor_recover_matches_the_array_version_and_has_gradients() {
     let x = Tensor::<3>::from_data(TensorData::new(flat, [2, n, FEATURE_DIM]), &device).require_grad();
     let joints = tensor::recover_from_ric(x.clone());
     assert_eq!(joints.dims(), [2, n, NUM_JOINTS, 3]);
-    let values = joints.clone().into_data().into_vec::<f32>().unwrap();
+    let values = joints.clone().into_data().try_into_vec::<f32>().unwrap();
     let batch_one = Joints::from_flat(&values[values.len() / 2..]).unwrap();
     let err = max_joint_error(&batch_one, &reference);
+    eprintln!("tensor vs array: max error {err:.2e} m");
     assert!(err <= 1e-5, "tensor vs array: {err} m");
     let grads = joints.sum().backward();
     let g = x.grad(&grads).expect("gradient w.r.t. the features");
-    let g = g.into_data().into_vec::<f32>().unwrap();
+    let g = g.into_data().try_into_vec::<f32>().unwrap();
     assert!(g.iter().all(|v| v.is_finite()) && g.iter().any(|v| *v != 0.0));
 }
 

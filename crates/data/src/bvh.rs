@@ -1,0 +1,296 @@
+//! BVH motion capture: parsing and forward kinematics.
+//!
+//! Any hierarchy, any channel order (the rotation channels are applied in the order listed, i.e.
+//! `R = R_1 R_2 R_3` for column vectors), position channels on any joint. A joint's position
+//! channels give its translation from the parent *in place of* its OFFSET on that axis, which is
+//! how MotionBuilder-style exports (Bandai-Namco among them) write them.
+
+use maskcontrol_motion::quat::{add, axis_rotation, matmul3, matvec3, MAT_IDENTITY};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Channel {
+    Position(usize),
+    Rotation(usize),
+}
+
+impl Channel {
+    fn parse(s: &str) -> Option<Self> {
+        let axis = match s.chars().next()?.to_ascii_lowercase() {
+            'x' => 0,
+            'y' => 1,
+            'z' => 2,
+            _ => return None,
+        };
+        match s[1..].to_ascii_lowercase().as_str() {
+            "position" => Some(Self::Position(axis)),
+            "rotation" => Some(Self::Rotation(axis)),
+            _ => None,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct BvhJoint {
+    pub name: String,
+    pub parent: Option<usize>,
+    pub offset: [f64; 3],
+    pub channels: Vec<Channel>,
+    /// Index of this joint's first channel within a frame's values.
+    pub first_channel: usize,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Bvh {
+    /// Joints in file order (parents before children).
+    pub joints: Vec<BvhJoint>,
+    pub frame_time: f64,
+    pub num_channels: usize,
+    /// `frames x num_channels` values, row-major.
+    pub values: Vec<f64>,
+}
+
+/// Whitespace tokens with their 1-based line numbers.
+struct Tokens<'a> {
+    items: Vec<(usize, &'a str)>,
+    pos: usize,
+}
+
+impl<'a> Tokens<'a> {
+    fn next(&mut self, what: &str) -> Result<(usize, &'a str), String> {
+        let t = self.items.get(self.pos).copied();
+        self.pos += 1;
+        t.ok_or_else(|| format!("unexpected end of file, expected {what}"))
+    }
+
+    fn expect(&mut self, word: &str) -> Result<usize, String> {
+        let (line, t) = self.next(&format!("'{word}'"))?;
+        if t.eq_ignore_ascii_case(word) {
+            Ok(line)
+        } else {
+            Err(format!("line {line}: expected '{word}', found '{t}'"))
+        }
+    }
+
+    fn number(&mut self, what: &str) -> Result<f64, String> {
+        let (line, t) = self.next(what)?;
+        parse_number(t).ok_or_else(|| format!("line {line}: expected {what}, found '{t}'"))
+    }
+
+    fn peek(&self) -> Option<(usize, &'a str)> {
+        self.items.get(self.pos).copied()
+    }
+}
+
+fn parse_number(t: &str) -> Option<f64> {
+    t.parse::<f64>().ok().filter(|v| v.is_finite())
+}
+
+impl Bvh {
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let motion_at = text
+            .match_indices("MOTION")
+            .find(|(i, _)| text[..*i].chars().last().is_none_or(char::is_whitespace))
+            .map(|(i, _)| i)
+            .ok_or("no MOTION section")?;
+        let header_lines = text[..motion_at].lines().count();
+        let items = text[..motion_at]
+            .lines()
+            .enumerate()
+            .flat_map(|(i, l)| l.split_whitespace().map(move |t| (i + 1, t)))
+            .collect();
+        let mut tokens = Tokens { items, pos: 0 };
+        tokens.expect("HIERARCHY")?;
+        let mut joints = Vec::new();
+        let mut num_channels = 0;
+        while let Some((line, t)) = tokens.peek() {
+            if !t.eq_ignore_ascii_case("ROOT") {
+                return Err(format!("line {line}: expected 'ROOT', found '{t}'"));
+            }
+            tokens.pos += 1;
+            parse_joint(&mut tokens, None, &mut joints, &mut num_channels)?;
+        }
+        if joints.is_empty() {
+            return Err("the HIERARCHY section has no joints".into());
+        }
+        let (frame_time, values) = parse_motion(&text[motion_at..], header_lines, num_channels)?;
+        Ok(Self { joints, frame_time, num_channels, values })
+    }
+
+    pub fn num_frames(&self) -> usize {
+        self.values.len().checked_div(self.num_channels).unwrap_or(0)
+    }
+
+    pub fn fps(&self) -> f64 {
+        1.0 / self.frame_time
+    }
+
+    pub fn joint_index(&self, name: &str) -> Option<usize> {
+        self.joints.iter().position(|j| j.name == name)
+    }
+
+    /// Global joint positions, `[frame][joint]`, in the file's units and axes.
+    pub fn global_positions(&self) -> Vec<Vec<[f64; 3]>> {
+        let n = self.joints.len();
+        (0..self.num_frames())
+            .map(|f| {
+                let values = &self.values[f * self.num_channels..(f + 1) * self.num_channels];
+                let mut rot = vec![MAT_IDENTITY; n];
+                let mut pos = vec![[0.0; 3]; n];
+                for (j, joint) in self.joints.iter().enumerate() {
+                    let mut t = joint.offset;
+                    let mut r = MAT_IDENTITY;
+                    for (k, ch) in joint.channels.iter().enumerate() {
+                        let v = values[joint.first_channel + k];
+                        match *ch {
+                            Channel::Position(axis) => t[axis] = v,
+                            Channel::Rotation(axis) => r = matmul3(&r, &axis_rotation(axis, v)),
+                        }
+                    }
+                    (rot[j], pos[j]) = match joint.parent {
+                        None => (r, t),
+                        Some(p) => (matmul3(&rot[p], &r), add(pos[p], matvec3(&rot[p], t))),
+                    };
+                }
+                pos
+            })
+            .collect()
+    }
+}
+
+fn parse_joint(
+    tokens: &mut Tokens,
+    parent: Option<usize>,
+    joints: &mut Vec<BvhJoint>,
+    num_channels: &mut usize,
+) -> Result<(), String> {
+    let (line, name) = tokens.next("a joint name")?;
+    if name == "{" {
+        return Err(format!("line {line}: joint without a name"));
+    }
+    if joints.iter().any(|j: &BvhJoint| j.name == name) {
+        return Err(format!("line {line}: joint '{name}' appears twice"));
+    }
+    tokens.expect("{")?;
+    tokens.expect("OFFSET")?;
+    let offset = [tokens.number("an OFFSET x")?, tokens.number("an OFFSET y")?, tokens.number("an OFFSET z")?];
+    let index = joints.len();
+    joints.push(BvhJoint { name: name.to_string(), parent, offset, channels: vec![], first_channel: *num_channels });
+    loop {
+        let (line, t) = tokens.next("'}'")?;
+        match t.to_ascii_uppercase().as_str() {
+            "CHANNELS" => {
+                let count = tokens.number("a channel count")?;
+                if count < 0.0 || count.fract() != 0.0 || count > 6.0 {
+                    return Err(format!("line {line}: bad channel count {count}"));
+                }
+                for _ in 0..count as usize {
+                    let (l, c) = tokens.next("a channel name")?;
+                    let ch = Channel::parse(c).ok_or_else(|| format!("line {l}: unknown channel '{c}'"))?;
+                    joints[index].channels.push(ch);
+                }
+                joints[index].first_channel = *num_channels;
+                *num_channels += count as usize;
+            }
+            "JOINT" => parse_joint(tokens, Some(index), joints, num_channels)?,
+            "END" => {
+                tokens.expect("Site")?;
+                tokens.expect("{")?;
+                tokens.expect("OFFSET")?;
+                for axis in ["x", "y", "z"] {
+                    tokens.number(&format!("an End Site OFFSET {axis}"))?;
+                }
+                tokens.expect("}")?;
+            }
+            "}" => return Ok(()),
+            _ => return Err(format!("line {line}: unexpected '{t}' in joint '{name}'")),
+        }
+    }
+}
+
+fn parse_motion(section: &str, first_line: usize, num_channels: usize) -> Result<(f64, Vec<f64>), String> {
+    let mut lines = section.lines().enumerate().map(|(i, l)| (i + first_line + 1, l.trim())).filter(|(_, l)| !l.is_empty());
+    lines.next(); // MOTION
+    let (line, frames_line) = lines.next().ok_or("the MOTION section has no 'Frames:' line")?;
+    let frames = frames_line
+        .strip_prefix("Frames:")
+        .and_then(|v| v.trim().parse::<usize>().ok())
+        .ok_or_else(|| format!("line {line}: expected 'Frames: N', found '{frames_line}'"))?;
+    let (line, time_line) = lines.next().ok_or("the MOTION section has no 'Frame Time:' line")?;
+    let frame_time = time_line
+        .strip_prefix("Frame Time:")
+        .and_then(|v| parse_number(v.trim()))
+        .filter(|v| *v > 0.0)
+        .ok_or_else(|| format!("line {line}: expected 'Frame Time: <positive seconds>', found '{time_line}'"))?;
+    let mut values = Vec::with_capacity(frames * num_channels);
+    let mut seen = 0;
+    for (line, text) in lines {
+        if seen == frames {
+            return Err(format!("line {line}: more frame lines than 'Frames: {frames}' declares"));
+        }
+        let before = values.len();
+        for t in text.split_whitespace() {
+            values.push(parse_number(t).ok_or_else(|| format!("line {line}: '{t}' is not a finite number"))?);
+        }
+        let found = values.len() - before;
+        if found != num_channels {
+            return Err(format!("line {line}: {found} values, the hierarchy has {num_channels} channels"));
+        }
+        seen += 1;
+    }
+    if seen < frames {
+        return Err(format!("the MOTION section is short: 'Frames: {frames}' but only {seen} frame lines"));
+    }
+    Ok((frame_time, values))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TWO_JOINTS: &str = "HIERARCHY
+ROOT Hips
+{
+  OFFSET 0 0 0
+  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
+  JOINT Arm
+  {
+    OFFSET 10 0 0
+    CHANNELS 3 Yrotation Xrotation Zrotation
+    End Site
+    {
+      OFFSET 5 0 0
+    }
+  }
+}
+MOTION
+Frames: 2
+Frame Time: 0.0333333
+0 100 0 0 0 0 0 0 0
+1 100 0 0 0 90 0 0 0
+";
+
+    #[test]
+    fn forward_kinematics_applies_rotations_in_channel_order() {
+        let bvh = Bvh::parse(TWO_JOINTS).unwrap();
+        assert_eq!(bvh.num_frames(), 2);
+        assert_eq!(bvh.num_channels, 9);
+        assert!((bvh.fps() - 30.0).abs() < 1e-3);
+        let pos = bvh.global_positions();
+        assert_eq!(pos[0][1], [10.0, 100.0, 0.0]);
+        // Frame 1: the root turns 90 degrees about Y, so the arm at +X swings to -Z.
+        let arm = pos[1][1];
+        assert!((arm[0] - 1.0).abs() < 1e-9 && (arm[2] + 10.0).abs() < 1e-9, "{arm:?}");
+    }
+
+    #[test]
+    fn short_motion_and_bad_values_are_reported_with_lines() {
+        let short = TWO_JOINTS.replace("Frames: 2", "Frames: 3");
+        assert!(Bvh::parse(&short).unwrap_err().contains("short"));
+        let bad = TWO_JOINTS.replace("1 100 0 0 0 90", "1 100 0 0 0 abc");
+        let err = Bvh::parse(&bad).unwrap_err();
+        assert!(err.contains("line 20") && err.contains("abc"), "{err}");
+        let missing = TWO_JOINTS.replace("1 100 0 0 0 90 0 0 0", "1 100 0 0 0 90 0 0");
+        assert!(Bvh::parse(&missing).unwrap_err().contains("8 values"));
+        assert!(Bvh::parse("HIERARCHY\nROOT A\n{\n").unwrap_err().contains("MOTION"));
+    }
+}

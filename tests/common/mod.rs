@@ -1,0 +1,61 @@
+//! Helpers for the integration tests: where the shared data is, and running the CLI.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::Output;
+
+pub fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// `../shared` beside the checkout (or `MASKCONTROL_SHARED`).
+pub fn shared() -> PathBuf {
+    let dir = std::env::var_os("MASKCONTROL_SHARED").map(PathBuf::from).unwrap_or_else(|| repo().join("../shared"));
+    assert!(dir.join("data").is_dir(), "shared data not found at {} (set MASKCONTROL_SHARED)", dir.display());
+    dir
+}
+
+pub fn humanml3d_sample(name: &str) -> PathBuf {
+    shared().join("data/humanml3d-samples").join(name)
+}
+
+/// The unpacked Bandai-Namco archives (`scripts/unpack-bandai.sh` puts them there).
+pub fn bandai() -> PathBuf {
+    let dir = std::env::var_os("MASKCONTROL_BANDAI").map(PathBuf::from).unwrap_or_else(|| repo().join("data/bandai-namco"));
+    assert!(
+        dir.join("dataset").is_dir(),
+        "unpacked Bandai-Namco clips not found at {} (run scripts/unpack-bandai.sh)",
+        dir.display()
+    );
+    dir
+}
+
+pub fn bandai_clip(name: &str) -> PathBuf {
+    let n = if name.starts_with("dataset-1") { 1 } else { 2 };
+    bandai().join(format!("dataset/Bandai-Namco-Research-Motiondataset-{n}/data/{name}.bvh"))
+}
+
+pub fn maskcontrol(args: &[&str]) -> Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_maskcontrol")).args(args).output().expect("run maskcontrol")
+}
+
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+pub fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// A failure with a one-line `error:` message (no panic, no backtrace) that names `needle`.
+pub fn assert_clean_failure(o: &Output, needle: &str) {
+    let err = stderr(o);
+    assert!(!o.status.success(), "expected failure, got success; stderr: {err}");
+    assert!(err.starts_with("error: "), "not a clean error: {err}");
+    assert!(!err.contains("panicked") && !err.contains("internal error"), "panic: {err}");
+    assert!(err.contains(needle), "error does not mention {needle:?}: {err}");
+}
+
+pub fn path_str(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
