@@ -20,6 +20,11 @@ pub const COMPILED: &[(Backend, bool)] = &[
     (Backend::Wgpu, cfg!(feature = "wgpu")),
 ];
 
+/// A backend named in a config file.
+pub fn parse(name: &str) -> Result<Backend> {
+    <Backend as clap::ValueEnum>::from_str(name, true).map_err(|_| anyhow::anyhow!("unknown backend '{name}' (cpu, ndarray, wgpu)"))
+}
+
 /// The device for a backend.
 #[allow(unreachable_code, deprecated)]
 pub fn device(backend: Backend) -> Result<Device> {

@@ -10,9 +10,9 @@ use clap::{Parser, Subcommand};
 #[derive(Parser)]
 #[command(name = "maskcontrol", version, about = "MaskControl: controllable text-to-motion generation (ICCV 2025) on Burn")]
 struct Cli {
-    /// Compute backend for the tensor work (models, differentiable motion maths).
-    #[arg(long, global = true, value_enum, default_value_t = backend::Backend::Cpu)]
-    backend: backend::Backend,
+    /// Compute backend for the tensor work [default: the config's, else cpu].
+    #[arg(long, global = true, value_enum)]
+    backend: Option<backend::Backend>,
     /// Worker threads for CPU work (default: all cores).
     #[arg(long, global = true)]
     threads: Option<usize>,
@@ -31,6 +31,12 @@ enum Command {
     /// Convert, compare and view single motions.
     #[command(subcommand)]
     Motion(commands::motion::Motion),
+    /// Train a model from a TOML config.
+    #[command(subcommand)]
+    Train(commands::train::Train),
+    /// Use a trained motion tokenizer.
+    #[command(subcommand)]
+    Vq(commands::vq::Vq),
     /// List the compiled-in backends and check that the chosen one runs.
     Backends,
 }
@@ -51,7 +57,9 @@ fn main() -> ExitCode {
         Command::Prepare(c) => commands::prepare::run(c),
         Command::Dataset(c) => commands::dataset::run(c),
         Command::Motion(c) => commands::motion::run(c),
-        Command::Backends => backend::check(cli.backend),
+        Command::Train(c) => commands::train::run(c, cli.backend),
+        Command::Vq(c) => commands::vq::run(c, cli.backend),
+        Command::Backends => backend::check(cli.backend.unwrap_or(backend::Backend::Cpu)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,6 +1,8 @@
 pub mod dataset;
 pub mod motion;
 pub mod prepare;
+pub mod train;
+pub mod vq;
 
 /// A progress bar in the project's style, hidden when stderr is not a terminal.
 pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {

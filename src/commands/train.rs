@@ -1,0 +1,82 @@
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use maskcontrol_train::vq::{self, RunOptions, VqTrainConfig};
+
+use crate::backend::{self, Backend};
+
+#[derive(Subcommand)]
+pub enum Train {
+    /// Train the RVQ-VAE motion tokenizer.
+    Vq(TrainArgs),
+}
+
+#[derive(Args)]
+pub struct TrainArgs {
+    /// Training config (TOML), e.g. configs/cpu/vq.toml.
+    #[arg(long)]
+    config: PathBuf,
+    /// Continue the run in the config's [run] out folder from its last checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// Stop after this many iterations (writing a checkpoint), e.g. to train in sessions.
+    #[arg(long)]
+    stop_after: Option<u64>,
+    /// Override [run] out.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Override [data] dataset.
+    #[arg(long)]
+    dataset: Option<PathBuf>,
+    /// Override [run] iterations.
+    #[arg(long)]
+    iterations: Option<u64>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+pub fn run(cmd: Train, backend: Option<Backend>) -> Result<()> {
+    let Train::Vq(a) = cmd;
+    let origin = a.config.display().to_string();
+    let mut text = std::fs::read_to_string(&a.config).with_context(|| format!("{origin}: cannot read"))?;
+    // Command-line overrides are written into the config text, so that the run folder's copy
+    // (and the resume check) sees what was really used.
+    let mut table: toml::Table = text.parse().with_context(|| format!("{origin}: invalid TOML"))?;
+    let mut set = |section: &str, key: &str, value: toml::Value| {
+        let entry = table.entry(section.to_string()).or_insert_with(|| toml::Value::Table(Default::default()));
+        if let Some(t) = entry.as_table_mut() {
+            t.insert(key.to_string(), value);
+        }
+    };
+    if let Some(out) = &a.out {
+        set("run", "out", toml::Value::String(out.to_string_lossy().into_owned()));
+    }
+    if let Some(d) = &a.dataset {
+        set("data", "dataset", toml::Value::String(d.to_string_lossy().into_owned()));
+    }
+    if let Some(n) = a.iterations {
+        set("run", "iterations", toml::Value::Integer(n as i64));
+    }
+    if a.out.is_some() || a.dataset.is_some() || a.iterations.is_some() {
+        text = table.to_string();
+    }
+    let config = VqTrainConfig::parse(&text, &origin)?;
+    let backend = backend.map(Ok).unwrap_or_else(|| backend::parse(config.run.backend.as_deref().unwrap_or("cpu")))?;
+    let device = backend::device(backend)?.autodiff();
+    let options = RunOptions { device, resume: a.resume, stop_after: a.stop_after, progress: !a.quiet };
+    let summary = vq::train(&text, &config, &options)?;
+    println!(
+        "trained to iteration {} of {} ({:.1} min in all), last loss {:.4}; model folder: {}",
+        summary.iteration,
+        config.run.iterations,
+        summary.elapsed_secs / 60.0,
+        summary.last_loss,
+        config.run.out.display()
+    );
+    if let Some(v) = summary.validation {
+        println!("val MPJPE {:.1} mm over {} motions", v.mpjpe_mm, v.motions);
+    }
+    Ok(())
+}

@@ -1,0 +1,98 @@
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Subcommand;
+use maskcontrol_data::humanml3d::{read_features, write_joints, Dataset, Split};
+use maskcontrol_motion::recover_from_ric;
+use maskcontrol_train::data::MotionSet;
+use maskcontrol_train::metrics::mpjpe_mm;
+use maskcontrol_train::model_dir::ModelDir;
+use maskcontrol_train::vq::{evaluate, reconstruct};
+
+use crate::backend::{self, Backend};
+
+#[derive(Subcommand)]
+pub enum Vq {
+    /// Encode a motion into tokens and decode it back; prints the MPJPE against the input.
+    Reconstruct {
+        /// Model folder (from `maskcontrol train vq`).
+        #[arg(long)]
+        model: PathBuf,
+        /// Raw features (frames x 263), as in new_joint_vecs/.
+        #[arg(long)]
+        features: PathBuf,
+        /// Reconstructed joint positions (frames x 22 x 3).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// MPJPE and codebook usage of the tokenizer on a dataset split.
+    Eval {
+        #[arg(long)]
+        model: PathBuf,
+        /// HumanML3D-layout dataset folder.
+        #[arg(long)]
+        data: PathBuf,
+        #[arg(long, value_enum, default_value_t = SplitArg::Test)]
+        split: SplitArg,
+        /// Write the metrics as JSON here too.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum SplitArg {
+    Train,
+    Val,
+    Test,
+}
+
+impl From<SplitArg> for Split {
+    fn from(s: SplitArg) -> Self {
+        match s {
+            SplitArg::Train => Split::Train,
+            SplitArg::Val => Split::Val,
+            SplitArg::Test => Split::Test,
+        }
+    }
+}
+
+pub fn run(cmd: Vq, backend: Option<Backend>) -> Result<()> {
+    let device = backend::device(backend.unwrap_or(Backend::Cpu))?;
+    match cmd {
+        Vq::Reconstruct { model, features, out } => {
+            let dir = ModelDir::open(&model)?;
+            let vq = dir.load_vq(&device)?;
+            let normalizer = dir.normalizer()?;
+            let input = read_features(&features)?;
+            let output = reconstruct(&vq, &normalizer, &input, &device)?;
+            let joints = recover_from_ric(&output);
+            let reference = recover_from_ric(&input);
+            write_joints(&out, &joints)?;
+            println!(
+                "{} frames -> {} tokens x {} layers -> {}; MPJPE {:.1} mm",
+                output.len(),
+                output.len() / vq.downsampling(),
+                vq.num_quantizers(),
+                out.display(),
+                mpjpe_mm(&joints, &reference)
+            );
+        }
+        Vq::Eval { model, data, split, json } => {
+            let dir = ModelDir::open(&model)?;
+            let vq = dir.load_vq(&device)?;
+            let normalizer = dir.normalizer()?;
+            let dataset = Dataset::open(&data)?;
+            let set = MotionSet::load(&dataset, split.into(), &normalizer, 4, 0)?;
+            let eval = evaluate(&vq, &set, &normalizer, &device)?;
+            println!("{} motions: MPJPE {:.2} mm", eval.motions, eval.mpjpe_mm);
+            for (l, (u, d)) in eval.usage.iter().zip(&eval.dead).enumerate() {
+                println!("  layer {l}: {:.1}% of codes used, perplexity {:.1}, {:.1}% dead (EMA count < 1)", u.used * 100.0, u.perplexity, d * 100.0);
+            }
+            if let Some(path) = json {
+                maskcontrol_data::fsutil::write_text_atomic(&path, &serde_json::to_string_pretty(&eval)?)?;
+            }
+        }
+    }
+    Ok(())
+}

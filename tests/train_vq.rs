@@ -1,0 +1,162 @@
+//! Training the tokenizer end to end through the CLI, on a tiny config and real clips.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use burn::tensor::Device;
+use common::*;
+use maskcontrol_train::model_dir::ModelDir;
+
+/// Real clips of varied content, enough for a train split.
+const CLIPS: [&str; 10] = [
+    "dataset-2_walk_normal_001",
+    "dataset-2_walk_active_005",
+    "dataset-2_run_normal_032",
+    "dataset-2_wave-left-hand_normal_013",
+    "dataset-2_wave-right-hand_active_013",
+    "dataset-2_raise-up-right-hand_normal_031",
+    "dataset-2_raise-up-left-hand_elderly_009",
+    "dataset-2_walk-turn-left_normal_003",
+    "dataset-1_bow_active_001",
+    "dataset-1_slash_normal_001",
+];
+
+fn prepared_dataset(root: &Path) -> PathBuf {
+    let input = root.join("bvh");
+    std::fs::create_dir_all(&input).unwrap();
+    for c in CLIPS {
+        std::fs::copy(bandai_clip(c), input.join(format!("{c}.bvh"))).unwrap();
+    }
+    let out = root.join("ds");
+    let o = maskcontrol(&["prepare", "bvh", "--input", path_str(&input), "--out", path_str(&out), "--mirror"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    out
+}
+
+fn tiny_config(root: &Path, dataset: &Path, out: &str, iterations: u64) -> PathBuf {
+    let text = format!(
+        r#"
+[model]
+preset = "tiny"
+
+[data]
+dataset = "{}"
+window = 32
+batch_size = 16
+val_motions = 4
+
+[optim]
+lr = 2e-3
+warmup_iters = 2
+
+[run]
+iterations = {iterations}
+seed = 11
+out = "{}"
+checkpoint_every = 10
+validate_every = 1000
+log_every = 1
+"#,
+        dataset.display(),
+        root.join(out).display()
+    );
+    let path = root.join(format!("{out}.toml"));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn losses(run: &Path) -> Vec<f64> {
+    std::fs::read_to_string(run.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["loss"].as_f64())
+        .collect()
+}
+
+fn weights(run: &Path) -> Vec<Vec<f32>> {
+    let device = Device::flex();
+    let model = ModelDir::open(run).unwrap().load_vq(&device).unwrap();
+    let mut out = Vec::new();
+    for l in 0..model.num_quantizers() {
+        out.push(model.codebook(l).into_data().convert::<f32>().try_into_vec::<f32>().unwrap());
+    }
+    let x = burn::tensor::Tensor::<3>::ones([1, 8, 16], &device);
+    out.push(model.decode_latent(x).into_data().convert::<f32>().try_into_vec::<f32>().unwrap());
+    out
+}
+
+#[test]
+fn training_lowers_the_loss_and_resume_is_exact() {
+    let root = tempfile::tempdir().unwrap();
+    let dataset = prepared_dataset(root.path());
+
+    // One uninterrupted run of 120 iterations.
+    let config = tiny_config(root.path(), &dataset, "straight", 120);
+    let o = maskcontrol(&["train", "vq", "--config", path_str(&config), "--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let run = root.path().join("straight");
+    let l = losses(&run);
+    assert_eq!(l.len(), 120);
+    let first: f64 = l[..10].iter().sum::<f64>() / 10.0;
+    let last: f64 = l[110..].iter().sum::<f64>() / 10.0;
+    assert!(last < 0.85 * first, "loss did not fall: {first:.4} -> {last:.4}");
+    for f in ["manifest.json", "vq.json", "vq.safetensors", "Mean.npy", "Std.npy", "train.toml", "checkpoint/state.json", "checkpoint/optimizer.bpk"] {
+        assert!(run.join(f).is_file(), "{f} missing");
+    }
+
+    // The same run, interrupted after 47 iterations and resumed.
+    let config = tiny_config(root.path(), &dataset, "resumed", 120);
+    let o = maskcontrol(&["train", "vq", "--config", path_str(&config), "--quiet", "--stop-after", "47"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let again = maskcontrol(&["train", "vq", "--config", path_str(&config), "--quiet"]);
+    assert_clean_failure(&again, "--resume");
+    let o = maskcontrol(&["train", "vq", "--config", path_str(&config), "--quiet", "--resume"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let resumed = root.path().join("resumed");
+    assert_eq!(losses(&resumed), l, "the loss curves differ");
+    assert_eq!(weights(&resumed), weights(&run), "resumed weights differ from the uninterrupted run");
+
+    // The trained tokenizer reconstructs a real clip and reports the error.
+    let features = dataset.join("new_joint_vecs/dataset-2_walk_normal_001.npy");
+    let joints = root.path().join("rec.npy");
+    let o = maskcontrol(&["vq", "reconstruct", "--model", path_str(&run), "--features", path_str(&features), "--out", path_str(&joints)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("MPJPE"), "{}", stdout(&o));
+    let e = maskcontrol(&["vq", "eval", "--model", path_str(&run), "--data", path_str(&dataset), "--split", "train"]);
+    assert!(e.status.success() && stdout(&e).contains("perplexity"), "{}", stderr(&e));
+}
+
+#[test]
+fn mismatched_and_truncated_checkpoints_are_refused() {
+    let root = tempfile::tempdir().unwrap();
+    let dataset = prepared_dataset(root.path());
+    let config = tiny_config(root.path(), &dataset, "run", 2);
+    let o = maskcontrol(&["train", "vq", "--config", path_str(&config), "--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let run = root.path().join("run");
+    let features = dataset.join("new_joint_vecs/dataset-2_walk_normal_001.npy");
+    let out = root.path().join("rec.npy");
+    let reconstruct = |model: &Path| maskcontrol(&["vq", "reconstruct", "--model", path_str(model), "--features", path_str(&features), "--out", path_str(&out)]);
+
+    // A config of another size than the weights.
+    let wrong = root.path().join("wrong");
+    std::fs::create_dir_all(&wrong).unwrap();
+    for f in ["manifest.json", "vq.safetensors", "Mean.npy", "Std.npy"] {
+        std::fs::copy(run.join(f), wrong.join(f)).unwrap();
+    }
+    let config = std::fs::read_to_string(run.join("vq.json")).unwrap().replace("\"width\": 32", "\"width\": 48");
+    std::fs::write(wrong.join("vq.json"), config).unwrap();
+    assert_clean_failure(&reconstruct(&wrong), "does not match the model");
+    assert_clean_failure(&reconstruct(&wrong), "vq.safetensors");
+
+    // A truncated weight file.
+    let bytes = std::fs::read(run.join("vq.safetensors")).unwrap();
+    std::fs::write(wrong.join("vq.safetensors"), &bytes[..bytes.len() / 2]).unwrap();
+    std::fs::copy(run.join("vq.json"), wrong.join("vq.json")).unwrap();
+    assert_clean_failure(&reconstruct(&wrong), "vq.safetensors");
+
+    // Not a model folder at all.
+    assert_clean_failure(&reconstruct(&dataset), "not a model folder");
+    assert!(!out.exists());
+}

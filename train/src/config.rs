@@ -1,0 +1,113 @@
+//! Training configs in TOML. A model section names a preset (`paper`, `cpu`, `tiny`) and may
+//! override any of its fields; the other sections describe data, optimiser, loss and run.
+
+use std::path::PathBuf;
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use crate::schedule::LrSchedule;
+use crate::{Result, TrainError};
+
+/// A model config from `preset` plus the other keys of a TOML `[model]` table.
+pub fn model_from_section<C: Serialize + DeserializeOwned>(section: &toml::Table, presets: &[(&str, C)]) -> Result<C> {
+    let preset = section.get("preset").and_then(|v| v.as_str()).unwrap_or(presets[0].0);
+    let (_, base) = presets.iter().find(|(n, _)| *n == preset).ok_or_else(|| {
+        let names: Vec<&str> = presets.iter().map(|(n, _)| *n).collect();
+        TrainError::Config(format!("[model] preset = \"{preset}\" is unknown (presets: {})", names.join(", ")))
+    })?;
+    let mut value = serde_json::to_value(base).expect("config serialises");
+    let object = value.as_object_mut().expect("model configs are structs");
+    for (key, v) in section {
+        if key == "preset" {
+            continue;
+        }
+        if !object.contains_key(key) {
+            let known: Vec<&String> = object.keys().collect();
+            return Err(TrainError::Config(format!("[model] has no setting '{key}' (settings: {known:?})")));
+        }
+        object.insert(key.clone(), serde_json::to_value(v).map_err(|e| TrainError::Config(e.to_string()))?);
+    }
+    serde_json::from_value(value).map_err(|e| TrainError::Config(format!("[model]: {e}")))
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DataSection {
+    /// HumanML3D-layout dataset folder (relative paths are from the working directory).
+    pub dataset: PathBuf,
+    /// Training window in frames (a multiple of 4); shorter motions are not used for training.
+    pub window: usize,
+    pub batch_size: usize,
+    /// Validation motions used for the periodic metrics (0 = the whole val split).
+    #[serde(default)]
+    pub val_motions: usize,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct OptimSection {
+    #[serde(flatten)]
+    pub schedule: LrSchedule,
+    #[serde(default = "beta1")]
+    pub beta1: f32,
+    #[serde(default = "beta2")]
+    pub beta2: f32,
+    #[serde(default)]
+    pub weight_decay: f32,
+    /// Clip gradients to this global norm.
+    #[serde(default)]
+    pub grad_clip: Option<f32>,
+}
+
+fn beta1() -> f32 {
+    0.9
+}
+
+fn beta2() -> f32 {
+    0.99
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RunSection {
+    pub iterations: u64,
+    #[serde(default)]
+    pub seed: u64,
+    /// Run folder: the model folder, the checkpoint and the metrics log go there.
+    pub out: PathBuf,
+    #[serde(default = "thousand")]
+    pub checkpoint_every: u64,
+    #[serde(default = "thousand")]
+    pub validate_every: u64,
+    #[serde(default = "fifty")]
+    pub log_every: u64,
+    /// `cpu`, `ndarray` or `wgpu`; the command line's `--backend` wins.
+    #[serde(default)]
+    pub backend: Option<String>,
+}
+
+fn thousand() -> u64 {
+    1000
+}
+
+fn fifty() -> u64 {
+    50
+}
+
+pub fn parse<T: DeserializeOwned>(text: &str, origin: &str) -> Result<T> {
+    toml::from_str(text).map_err(|e| TrainError::Config(format!("{origin}: {e}")))
+}
+
+/// The config without its iteration count, to check that a resume continues the same run.
+pub fn without_iterations(text: &str) -> String {
+    match text.parse::<toml::Table>() {
+        Ok(mut t) => {
+            if let Some(run) = t.get_mut("run").and_then(|r| r.as_table_mut()) {
+                run.remove("iterations");
+            }
+            t.to_string()
+        }
+        Err(_) => text.to_string(),
+    }
+}
