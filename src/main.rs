@@ -34,6 +34,17 @@ enum Command {
     /// Train a model from a TOML config.
     #[command(subcommand)]
     Train(commands::train::Train),
+    /// Generate motions from text with a trained model folder.
+    Generate(commands::generate::GenerateArgs),
+    /// Assemble and inspect model folders.
+    #[command(subcommand)]
+    Model(commands::model::Model),
+    /// Evaluate trained models.
+    #[command(subcommand)]
+    Eval(commands::eval::Eval),
+    /// Sentence embeddings with the frozen text encoder.
+    #[command(subcommand)]
+    Text(commands::text::Text),
     /// Use a trained motion tokenizer.
     #[command(subcommand)]
     Vq(commands::vq::Vq),
@@ -59,6 +70,10 @@ fn main() -> ExitCode {
         Command::Motion(c) => commands::motion::run(c),
         Command::Train(c) => commands::train::run(c, cli.backend),
         Command::Vq(c) => commands::vq::run(c, cli.backend),
+        Command::Text(c) => commands::text::run(c, cli.backend),
+        Command::Generate(c) => commands::generate::run(c, cli.backend),
+        Command::Eval(c) => commands::eval::run(c, cli.backend),
+        Command::Model(c) => commands::model::run(c),
         Command::Backends => backend::check(cli.backend.unwrap_or(backend::Backend::Cpu)),
     };
     match result {

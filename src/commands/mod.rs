@@ -1,6 +1,10 @@
 pub mod dataset;
+pub mod eval;
+pub mod generate;
+pub mod model;
 pub mod motion;
 pub mod prepare;
+pub mod text;
 pub mod train;
 pub mod vq;
 

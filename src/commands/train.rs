@@ -2,7 +2,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use maskcontrol_train::vq::{self, RunOptions, VqTrainConfig};
+use maskcontrol_train::harness::RunOptions;
+use maskcontrol_train::transformers::{train_mmm, train_residual, T2mTrainConfig};
+use maskcontrol_train::vq::{self, VqTrainConfig};
 
 use crate::backend::{self, Backend};
 
@@ -10,6 +12,10 @@ use crate::backend::{self, Backend};
 pub enum Train {
     /// Train the RVQ-VAE motion tokenizer.
     Vq(TrainArgs),
+    /// Train the masked (base-layer) transformer on a trained tokenizer.
+    Mmm(TrainArgs),
+    /// Train the residual transformer on a trained tokenizer.
+    Residual(TrainArgs),
 }
 
 #[derive(Args)]
@@ -38,7 +44,11 @@ pub struct TrainArgs {
 }
 
 pub fn run(cmd: Train, backend: Option<Backend>) -> Result<()> {
-    let Train::Vq(a) = cmd;
+    let (kind, a) = match cmd {
+        Train::Vq(a) => ("vq", a),
+        Train::Mmm(a) => ("mmm", a),
+        Train::Residual(a) => ("residual", a),
+    };
     let origin = a.config.display().to_string();
     let mut text = std::fs::read_to_string(&a.config).with_context(|| format!("{origin}: cannot read"))?;
     // Command-line overrides are written into the config text, so that the run folder's copy
@@ -62,21 +72,35 @@ pub fn run(cmd: Train, backend: Option<Backend>) -> Result<()> {
     if a.out.is_some() || a.dataset.is_some() || a.iterations.is_some() {
         text = table.to_string();
     }
-    let config = VqTrainConfig::parse(&text, &origin)?;
-    let backend = backend.map(Ok).unwrap_or_else(|| backend::parse(config.run.backend.as_deref().unwrap_or("cpu")))?;
-    let device = backend::device(backend)?.autodiff();
-    let options = RunOptions { device, resume: a.resume, stop_after: a.stop_after, progress: !a.quiet };
-    let summary = vq::train(&text, &config, &options)?;
+    let (run, summary) = match kind {
+        "vq" => {
+            let config = VqTrainConfig::parse(&text, &origin)?;
+            let options = options(backend, config.run.backend.as_deref(), &a)?;
+            (config.run.clone(), vq::train(&text, &config, &options)?)
+        }
+        _ => {
+            let config = T2mTrainConfig::parse(&text, &origin)?;
+            let options = options(backend, config.run.backend.as_deref(), &a)?;
+            let summary = if kind == "mmm" { train_mmm(&text, &config, &options)? } else { train_residual(&text, &config, &options)? };
+            (config.run.clone(), summary)
+        }
+    };
     println!(
         "trained to iteration {} of {} ({:.1} min in all), last loss {:.4}; model folder: {}",
         summary.iteration,
-        config.run.iterations,
+        run.iterations,
         summary.elapsed_secs / 60.0,
         summary.last_loss,
-        config.run.out.display()
+        run.out.display()
     );
     if let Some(v) = summary.validation {
-        println!("val MPJPE {:.1} mm over {} motions", v.mpjpe_mm, v.motions);
+        println!("last validation: {v}");
     }
     Ok(())
+}
+
+fn options(flag: Option<Backend>, configured: Option<&str>, a: &TrainArgs) -> Result<RunOptions> {
+    let backend = flag.map(Ok).unwrap_or_else(|| backend::parse(configured.unwrap_or("cpu")))?;
+    let device = backend::device(backend)?.autodiff();
+    Ok(RunOptions { device, resume: a.resume, stop_after: a.stop_after, progress: !a.quiet })
 }

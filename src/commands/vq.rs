@@ -84,10 +84,11 @@ pub fn run(cmd: Vq, backend: Option<Backend>) -> Result<()> {
             let normalizer = dir.normalizer()?;
             let dataset = Dataset::open(&data)?;
             let set = MotionSet::load(&dataset, split.into(), &normalizer, 4, 0)?;
-            let eval = evaluate(&vq, &set, &normalizer, &device)?;
+            let threshold = dir.vq_config()?.reset_threshold;
+            let eval = evaluate(&vq, &set, &normalizer, threshold, &device)?;
             println!("{} motions: MPJPE {:.2} mm", eval.motions, eval.mpjpe_mm);
             for (l, (u, d)) in eval.usage.iter().zip(&eval.dead).enumerate() {
-                println!("  layer {l}: {:.1}% of codes used, perplexity {:.1}, {:.1}% dead (EMA count < 1)", u.used * 100.0, u.perplexity, d * 100.0);
+                println!("  layer {l}: {:.1}% of codes used, perplexity {:.1}, {:.1}% dead (EMA count < {threshold})", u.used * 100.0, u.perplexity, d * 100.0);
             }
             if let Some(path) = json {
                 maskcontrol_data::fsutil::write_text_atomic(&path, &serde_json::to_string_pretty(&eval)?)?;

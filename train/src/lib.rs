@@ -14,10 +14,16 @@
 pub mod checkpoint;
 pub mod config;
 pub mod data;
+pub mod generation;
+pub mod harness;
 pub mod metrics;
 pub mod model_dir;
 pub mod rng;
 pub mod schedule;
+pub mod t2m;
+pub mod text;
+pub mod text_checks;
+pub mod transformers;
 pub mod vq;
 
 /// A training or loading problem, always naming the file or setting concerned.

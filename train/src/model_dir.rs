@@ -14,6 +14,7 @@ use burn::tensor::Device;
 use maskcontrol_data::fsutil::{read_text, write_text_atomic};
 use maskcontrol_data::humanml3d::{read_normalizer, write_normalizer};
 use maskcontrol_motion::Normalizer;
+use maskcontrol_mmm::{MaskTransformer, MaskTransformerConfig, ResidualTransformer, ResidualTransformerConfig};
 use maskcontrol_rvq::{RvqVae, RvqVaeConfig};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -40,6 +41,15 @@ pub struct Manifest {
     pub dataset: Option<String>,
     #[serde(default)]
     pub license: Option<String>,
+    /// The sentence encoder whose embeddings the transformers were trained on.
+    #[serde(default)]
+    pub text_encoder: Option<TextEncoderInfo>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct TextEncoderInfo {
+    pub name: String,
+    pub dim: usize,
 }
 
 pub struct ModelDir {
@@ -95,6 +105,50 @@ impl ModelDir {
         let model = assign_path_ids(config.init(device));
         load_weights(model, &self.root.join(&self.component("vq")?.weights))
     }
+
+    pub fn has(&self, name: &str) -> bool {
+        self.manifest.components.contains_key(name)
+    }
+
+    pub fn load_mmm(&self, device: &Device) -> Result<MaskTransformer> {
+        let config: MaskTransformerConfig = self.config("mmm")?;
+        load_weights(assign_path_ids(config.init(device)), &self.root.join(&self.component("mmm")?.weights))
+    }
+
+    pub fn load_residual(&self, device: &Device) -> Result<ResidualTransformer> {
+        let config: ResidualTransformerConfig = self.config("residual")?;
+        load_weights(assign_path_ids(config.init(device)), &self.root.join(&self.component("residual")?.weights))
+    }
+}
+
+fn read_manifest(root: &Path) -> Result<Manifest> {
+    Ok(ModelDir::open(root)?.manifest)
+}
+
+fn write_manifest(root: &Path, manifest: &Manifest) -> Result<()> {
+    Ok(write_text_atomic(&root.join(MANIFEST), &serde_json::to_string_pretty(manifest).expect("manifest serialises"))?)
+}
+
+/// Copy one component (config, weights, statistics) from one model folder into another.
+pub fn copy_component(from: &Path, to: &Path, name: &str) -> Result<()> {
+    let source = ModelDir::open(from)?;
+    let component = source.component(name)?.clone();
+    std::fs::create_dir_all(to).map_err(|e| model_error(to, format!("cannot create: {e}")))?;
+    for file in [&component.config, &component.weights, &source.manifest.mean, &source.manifest.std] {
+        let (a, b) = (from.join(file), to.join(file));
+        let tmp = maskcontrol_data::fsutil::temporary_sibling(&b);
+        std::fs::copy(&a, &tmp).and_then(|_| std::fs::rename(&tmp, &b)).map_err(|e| model_error(&a, format!("cannot copy to {}: {e}", b.display())))?;
+    }
+    let mut manifest = read_manifest(to).unwrap_or(Manifest { components: BTreeMap::new(), ..source.manifest.clone() });
+    manifest.components.insert(name.to_string(), component);
+    write_manifest(to, &manifest)
+}
+
+/// Record which sentence encoder the folder's transformers expect.
+pub fn set_text_encoder(root: &Path, name: &str, dim: usize) -> Result<()> {
+    let mut manifest = read_manifest(root)?;
+    manifest.text_encoder = Some(TextEncoderInfo { name: name.to_string(), dim });
+    write_manifest(root, &manifest)
 }
 
 /// Write (or update) one component of a model folder, with the folder's statistics and manifest.
@@ -117,6 +171,7 @@ pub fn write_component<C: Serialize, M: burn::store::ModuleSnapshot>(
         std: "Std.npy".into(),
         dataset: None,
         license: None,
+        text_encoder: None,
     });
     manifest.components.insert(name.to_string(), component);
     if let Some(d) = dataset {
@@ -126,5 +181,53 @@ pub fn write_component<C: Serialize, M: burn::store::ModuleSnapshot>(
             write_text_atomic(&root.join("NOTICE.md"), maskcontrol_data::bandai::ATTRIBUTION)?;
         }
     }
-    Ok(write_text_atomic(&root.join(MANIFEST), &serde_json::to_string_pretty(&manifest).expect("manifest serialises"))?)
+    write_manifest(root, &manifest)
+}
+
+/// Gather components from training runs into one model folder: for each of `vq`, `mmm`,
+/// `residual`, the last run in `runs` that has it. Each run's training config and the last
+/// lines of its metrics log go along (`training/<component>.toml`, `training/<component>.jsonl`),
+/// so the folder documents how it was made. Returns the components packed.
+pub fn pack(runs: &[PathBuf], out: &Path) -> Result<Vec<String>> {
+    let mut packed = Vec::new();
+    let staging = out.with_file_name(format!(".{}.partial-{}", out.file_name().unwrap_or_default().to_string_lossy(), std::process::id()));
+    let _ = std::fs::remove_dir_all(&staging);
+    std::fs::create_dir_all(staging.join("training")).map_err(|e| model_error(&staging, format!("cannot create: {e}")))?;
+    for name in ["vq", "mmm", "residual"] {
+        let Some(run) = runs.iter().rev().find(|r| ModelDir::open(r).is_ok_and(|d| d.has(name))) else { continue };
+        copy_component(run, &staging, name)?;
+        let source = ModelDir::open(run)?;
+        let mut manifest = read_manifest(&staging)?;
+        manifest.dataset = manifest.dataset.or(source.manifest.dataset.clone());
+        manifest.license = manifest.license.or(source.manifest.license.clone());
+        manifest.text_encoder = manifest.text_encoder.or(source.manifest.text_encoder.clone());
+        write_manifest(&staging, &manifest)?;
+        if let Ok(config) = std::fs::read_to_string(run.join("train.toml")) {
+            write_text_atomic(&staging.join("training").join(format!("{name}.toml")), &config)?;
+        }
+        if let Ok(log) = std::fs::read_to_string(run.join("metrics.jsonl")) {
+            // The last training line and every validation line.
+            let lines: Vec<&str> = log.lines().collect();
+            let mut kept: Vec<&str> = lines.iter().copied().filter(|l| l.contains("\"validation\"")).collect();
+            if let Some(last) = lines.iter().rev().find(|l| !l.contains("\"validation\"")) {
+                kept.push(last);
+            }
+            write_text_atomic(&staging.join("training").join(format!("{name}.jsonl")), &(kept.join("\n") + "\n"))?;
+        }
+        if run.join("NOTICE.md").is_file() {
+            write_text_atomic(&staging.join("NOTICE.md"), &read_text(&run.join("NOTICE.md"))?)?;
+        }
+        packed.push(name.to_string());
+    }
+    if packed.is_empty() {
+        let _ = std::fs::remove_dir_all(&staging);
+        return Err(TrainError::Config("none of the given folders holds a model component".into()));
+    }
+    let old = out.with_file_name(format!(".{}.old-{}", out.file_name().unwrap_or_default().to_string_lossy(), std::process::id()));
+    if out.exists() {
+        std::fs::rename(out, &old).map_err(|e| model_error(out, format!("cannot replace: {e}")))?;
+    }
+    std::fs::rename(&staging, out).map_err(|e| model_error(out, format!("cannot write: {e}")))?;
+    let _ = std::fs::remove_dir_all(&old);
+    Ok(packed)
 }

@@ -1,24 +1,23 @@
 //! Training and evaluating the RVQ-VAE tokenizer.
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::path::Path;
 
-use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use maskcontrol_data::humanml3d::{Dataset, Split};
 use maskcontrol_motion::{recover_from_ric, Features, Normalizer, FEATURE_DIM};
+use maskcontrol_motion::tensor::{recover_from_ric as recover_tensor, NormalizerTensors};
+use maskcontrol_rvq::model::smooth_l1;
 use maskcontrol_rvq::{reconstruction_loss, RvqVae, RvqVaeConfig};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
-use crate::checkpoint::{assign_path_ids, find_checkpoint, load_weights, write_checkpoint, TrainState};
 use crate::config::{self, DataSection, OptimSection, RunSection};
+use crate::harness::{self, RunOptions, Step, Task, TrainSummary};
 use crate::data::{MotionSet, WindowSampler};
 use crate::metrics::{mpjpe_mm, CodebookUsage};
 use crate::model_dir::write_component;
-use crate::rng::{generator, mix, Stream};
+use crate::rng::{generator, Stream};
 use crate::{Result, TrainError};
 
 pub const PRESETS: fn() -> Vec<(&'static str, RvqVaeConfig)> =
@@ -31,6 +30,14 @@ pub struct VqLoss {
     pub ric_weight: f64,
     #[serde(default = "commit")]
     pub commit_weight: f64,
+    /// Extra weight on the root channels 0..4 (angular and linear velocity, height): errors
+    /// there integrate into drift of the whole body. 0 = MoMask's loss.
+    #[serde(default)]
+    pub root_weight: f64,
+    /// Weight of an L1 loss (metres) on the global joint positions recovered from the
+    /// reconstructed window, which penalises root drift directly. 0 = MoMask's loss.
+    #[serde(default)]
+    pub position_weight: f64,
 }
 
 fn half() -> f64 {
@@ -43,7 +50,7 @@ fn commit() -> f64 {
 
 impl Default for VqLoss {
     fn default() -> Self {
-        Self { ric_weight: half(), commit_weight: commit() }
+        Self { ric_weight: half(), commit_weight: commit(), root_weight: 0.0, position_weight: 0.0 }
     }
 }
 
@@ -77,17 +84,6 @@ impl VqTrainConfig {
     }
 }
 
-/// How to run a training command.
-pub struct RunOptions {
-    /// Autodiff device to train on.
-    pub device: Device,
-    /// Continue from the run folder's checkpoint.
-    pub resume: bool,
-    /// Stop (with a checkpoint) after this many iterations in this invocation.
-    pub stop_after: Option<u64>,
-    pub progress: bool,
-}
-
 /// Metrics of the tokenizer on a set of motions.
 #[derive(Clone, Debug, Serialize)]
 pub struct VqEvaluation {
@@ -95,17 +91,9 @@ pub struct VqEvaluation {
     /// Mean per-joint position error of the reconstructed global joints, in millimetres.
     pub mpjpe_mm: f64,
     pub usage: Vec<CodebookUsage>,
-    /// Fraction of codes per layer whose EMA count is below 1 (the ones the next training step
-    /// would reset).
+    /// Fraction of codes per layer whose EMA count is below the reset threshold (the ones the
+    /// next training step would reset).
     pub dead: Vec<f64>,
-}
-
-#[derive(Clone, Debug, Serialize)]
-pub struct TrainSummary {
-    pub iteration: u64,
-    pub elapsed_secs: f64,
-    pub last_loss: f64,
-    pub validation: Option<VqEvaluation>,
 }
 
 /// A tensor's values as f32 (whatever its float type).
@@ -138,7 +126,7 @@ pub fn reconstruct(model: &RvqVae, normalizer: &Normalizer, features: &Features,
 }
 
 /// MPJPE and codebook usage over `set` (normalised motions), in inference mode.
-pub fn evaluate(model: &RvqVae, set: &MotionSet, normalizer: &Normalizer, device: &Device) -> Result<VqEvaluation> {
+pub fn evaluate(model: &RvqVae, set: &MotionSet, normalizer: &Normalizer, reset_threshold: f64, device: &Device) -> Result<VqEvaluation> {
     let model = model.valid();
     let layers = model.num_quantizers();
     let codes = model.codebook(0).dims()[0];
@@ -167,7 +155,7 @@ pub fn evaluate(model: &RvqVae, set: &MotionSet, normalizer: &Normalizer, device
         error_sum += mpjpe_mm(&pred, &target) * frames as f64;
         frames_sum += frames;
     }
-    let dead = (0..layers).map(|l| model.dead_code_fraction(l)).collect();
+    let dead = (0..layers).map(|l| dead_code_fraction(&model, l, reset_threshold)).collect();
     Ok(VqEvaluation {
         motions: set.len(),
         mpjpe_mm: error_sum / frames_sum.max(1) as f64,
@@ -176,161 +164,115 @@ pub fn evaluate(model: &RvqVae, set: &MotionSet, normalizer: &Normalizer, device
     })
 }
 
-trait DeadCodes {
-    fn dead_code_fraction(&self, layer: usize) -> f64;
+/// Fraction of a layer's codes whose EMA count is below the reset threshold.
+fn dead_code_fraction(model: &RvqVae, layer: usize, threshold: f64) -> f64 {
+    let counts = floats(model.code_counts(layer).into_data()).unwrap_or_default();
+    counts.iter().filter(|c| (**c as f64) < threshold).count() as f64 / counts.len().max(1) as f64
 }
 
-impl DeadCodes for RvqVae {
-    fn dead_code_fraction(&self, layer: usize) -> f64 {
-        let counts = floats(self.code_counts(layer).into_data()).unwrap_or_default();
-        counts.iter().filter(|c| **c < 1.0).count() as f64 / counts.len().max(1) as f64
+/// The optional root and global-position terms of the tokenizer loss.
+fn extra_losses(pred: &Tensor<3>, target: &Tensor<3>, loss: &VqLoss, stats: &NormalizerTensors) -> Option<Tensor<1>> {
+    let mut total: Option<Tensor<1>> = None;
+    let mut add = |t: Tensor<1>| total = Some(match total.take() { Some(a) => a + t, None => t });
+    if loss.root_weight > 0.0 {
+        add(smooth_l1(pred.clone().narrow(2, 0, 4), target.clone().narrow(2, 0, 4)) * loss.root_weight);
+    }
+    if loss.position_weight > 0.0 {
+        let joints = |x: &Tensor<3>| recover_tensor(stats.denormalize(x.clone()));
+        add((joints(pred) - joints(target).detach()).abs().mean() * loss.position_weight);
+    }
+    total
+}
+
+/// The tokenizer as a [`Task`] of the shared training loop.
+pub struct VqTask {
+    config: VqTrainConfig,
+    model_config: RvqVaeConfig,
+    train_set: MotionSet,
+    sampler: WindowSampler,
+    val_set: MotionSet,
+    normalizer: Normalizer,
+    norm_tensors: NormalizerTensors,
+}
+
+impl VqTask {
+    pub fn new(config: &VqTrainConfig, device: &Device) -> Result<Self> {
+        let dataset = Dataset::open(&config.data.dataset)?;
+        let normalizer = dataset.normalizer()?;
+        let train_set = MotionSet::load(&dataset, Split::Train, &normalizer, config.data.window, 0)?;
+        let sampler = WindowSampler::new(&train_set, config.data.window)?;
+        let val_set = MotionSet::load(&dataset, Split::Val, &normalizer, 4, config.data.val_motions)?;
+        Ok(Self {
+            config: config.clone(),
+            model_config: config.model_config()?,
+            norm_tensors: NormalizerTensors::new(&normalizer, device),
+            train_set,
+            sampler,
+            val_set,
+            normalizer,
+        })
+    }
+
+    fn batch(&self, iteration: u64, device: &Device) -> Tensor<3> {
+        let mut rng = generator(self.config.run.seed, iteration, Stream::Data);
+        let data = self.sampler.batch(&self.train_set, &mut rng, self.config.data.batch_size);
+        batch_tensor(data, self.config.data.batch_size, self.config.data.window, device)
     }
 }
 
-/// Keep only the metrics lines up to `iteration` (a resumed run rewrites what came after).
-fn truncate_metrics(path: &Path, iteration: u64) -> Result<()> {
-    let Ok(text) = std::fs::read_to_string(path) else { return Ok(()) };
-    let kept: String = text
-        .lines()
-        .filter(|l| serde_json::from_str::<serde_json::Value>(l).ok().and_then(|v| v["iteration"].as_u64()).is_some_and(|i| i <= iteration))
-        .map(|l| format!("{l}\n"))
-        .collect();
-    maskcontrol_data::fsutil::write_text_atomic(path, &kept)?;
-    Ok(())
-}
+impl Task for VqTask {
+    type Model = RvqVae;
 
-fn append_metrics(path: &Path, value: &serde_json::Value) -> Result<()> {
-    let mut f = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(path)
-        .map_err(|e| TrainError::Checkpoint(format!("{}: cannot write metrics: {e}", path.display())))?;
-    writeln!(f, "{value}").map_err(|e| TrainError::Checkpoint(format!("{}: cannot write metrics: {e}", path.display())))
+    fn init(&self, device: &Device) -> Result<RvqVae> {
+        Ok(self.model_config.init(device))
+    }
+
+    fn before_step(&self, model: RvqVae, iteration: u64, device: &Device) -> Result<RvqVae> {
+        // MoMask initialises the codebooks from the first batch's latents.
+        Ok(if model.codebooks_initialized() { model } else { model.initialize_codebooks(self.batch(iteration, device)) })
+    }
+
+    fn step(&self, model: &RvqVae, iteration: u64, seed: u64, device: &Device) -> Result<Step<RvqVae>> {
+        let batch = self.batch(iteration, device);
+        let layers = self.model_config.num_quantizers;
+        let mut rng = generator(seed, iteration, Stream::Model);
+        // Quantize dropout: with this probability, train with layers 0..=k only, k uniform.
+        let active = if rng.random::<f64>() < self.model_config.quantize_dropout_prob { rng.random_range(0..layers) + 1 } else { layers };
+        let output = model.forward_train(batch.clone(), active, self.model_config.gumbel_temperature);
+        let loss_config = &self.config.loss;
+        let extra = extra_losses(&output.reconstruction, &batch, loss_config, &self.norm_tensors);
+        let mut loss = reconstruction_loss(output.reconstruction, batch, output.commit_loss, loss_config.ric_weight, loss_config.commit_weight);
+        if let Some(extra) = extra {
+            loss.total = loss.total + extra;
+        }
+        let (stats, decay, threshold) = (output.stats, self.model_config.ema_decay, self.model_config.reset_threshold);
+        Ok(Step {
+            loss: loss.total,
+            logs: vec![("reconstruction", loss.reconstruction.detach()), ("ric", loss.ric.detach())],
+            after: Some(Box::new(move |m: RvqVae| m.apply_ema(&stats, decay, threshold))),
+        })
+    }
+
+    fn validate(&self, model: &RvqVae, device: &Device) -> Result<Option<(serde_json::Value, String)>> {
+        if self.val_set.is_empty() {
+            return Ok(None);
+        }
+        let eval = evaluate(model, &self.val_set, &self.normalizer, self.model_config.reset_threshold, device)?;
+        let used: Vec<String> = eval.usage.iter().map(|u| format!("{:.0}%", u.used * 100.0)).collect();
+        let summary = format!("val MPJPE {:.1} mm, codes used per layer {used:?}", eval.mpjpe_mm);
+        Ok(Some((serde_json::to_value(&eval).expect("serialises"), summary)))
+    }
+
+    fn save(&self, out: &Path, model: &RvqVae) -> Result<()> {
+        let dataset = self.config.data.dataset.to_string_lossy();
+        write_component(out, "vq", &self.model_config, model, &self.normalizer, Some(&dataset))
+    }
 }
 
 /// Train the tokenizer as `config` says. The run folder gets the model folder files
 /// (`manifest.json`, `vq.json`, `vq.safetensors`, `Mean.npy`, `Std.npy`), the training config
 /// (`train.toml`), `metrics.jsonl` and `checkpoint/`.
 pub fn train(config_text: &str, config: &VqTrainConfig, options: &RunOptions) -> Result<TrainSummary> {
-    let out: &PathBuf = &config.run.out;
-    let model_config = config.model_config()?;
-    let device = &options.device;
-    let existing = find_checkpoint(out);
-    if existing.is_some() && !options.resume {
-        return Err(TrainError::Config(format!("{} already holds a training run; pass --resume to continue it or choose another [run] out", out.display())));
-    }
-    if existing.is_none() && options.resume {
-        return Err(TrainError::Config(format!("{}: no checkpoint to resume from", out.display())));
-    }
-    std::fs::create_dir_all(out).map_err(|e| TrainError::Checkpoint(format!("{}: cannot create: {e}", out.display())))?;
-
-    let dataset = Dataset::open(&config.data.dataset)?;
-    let normalizer = dataset.normalizer()?;
-    let train_set = MotionSet::load(&dataset, Split::Train, &normalizer, config.data.window, 0)?;
-    let sampler = WindowSampler::new(&train_set, config.data.window)?;
-    let val_set = MotionSet::load(&dataset, Split::Val, &normalizer, 4, config.data.val_motions)?;
-
-    device.seed(mix(config.run.seed, 0, Stream::Init));
-    let mut model = assign_path_ids(model_config.init(device));
-    let mut optimizer = AdamWConfig::new()
-        .with_beta_1(config.optim.beta1)
-        .with_beta_2(config.optim.beta2)
-        .with_weight_decay(config.optim.weight_decay)
-        .with_grad_clipping(config.optim.grad_clip.map(burn::grad_clipping::GradientClippingConfig::Norm))
-        .init();
-    let mut state = TrainState { iteration: 0, seed: config.run.seed, config: config_text.to_string(), elapsed_secs: 0.0 };
-    let metrics = out.join("metrics.jsonl");
-    if let Some(checkpoint) = &existing {
-        let saved = checkpoint.read_state()?;
-        if config::without_iterations(&saved.config) != config::without_iterations(config_text) {
-            return Err(TrainError::Config(format!(
-                "{}: the checkpoint was made with another config (only [run] iterations may change on --resume)",
-                checkpoint.state().display()
-            )));
-        }
-        model = load_weights(model, &checkpoint.weights())?;
-        optimizer = optimizer.load_record(checkpoint.read_optimizer()?);
-        state = TrainState { config: config_text.to_string(), ..saved };
-        truncate_metrics(&metrics, state.iteration)?;
-    } else {
-        let _ = std::fs::remove_file(&metrics);
-    }
-    maskcontrol_data::fsutil::write_text_atomic(&out.join("train.toml"), config_text)?;
-    let dataset_name = config.data.dataset.to_string_lossy().into_owned();
-
-    let total = config.run.iterations;
-    let stop = options.stop_after.map_or(total, |n| (state.iteration + n).min(total));
-    let bar = if options.progress { indicatif::ProgressBar::new(total) } else { indicatif::ProgressBar::hidden() };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("[{elapsed_precise}] {wide_bar} {pos}/{len} it ({per_sec}, ETA {eta}) {msg}").expect("template"),
-    );
-    bar.set_position(state.iteration);
-    bar.reset_eta();
-    let started = Instant::now();
-    let elapsed_before = state.elapsed_secs;
-    let mut last_loss = f64::NAN;
-    let mut validation = None;
-    let layers = model_config.num_quantizers;
-    let mut window_start = Instant::now();
-    let mut window_iters = 0u64;
-
-    while state.iteration < stop {
-        let it = state.iteration;
-        device.seed(mix(config.run.seed, it, Stream::Device));
-        let mut data_rng = generator(config.run.seed, it, Stream::Data);
-        let batch = batch_tensor(sampler.batch(&train_set, &mut data_rng, config.data.batch_size), config.data.batch_size, config.data.window, device);
-        if !model.codebooks_initialized() {
-            model = model.initialize_codebooks(batch.clone());
-        }
-        let mut model_rng = generator(config.run.seed, it, Stream::Model);
-        // Quantize dropout: with this probability, train with layers 0..=k only, k uniform.
-        let active = if model_rng.random::<f64>() < model_config.quantize_dropout_prob { model_rng.random_range(0..layers) + 1 } else { layers };
-        let output = model.forward_train(batch.clone(), active, model_config.gumbel_temperature);
-        let loss = reconstruction_loss(output.reconstruction, batch, output.commit_loss, config.loss.ric_weight, config.loss.commit_weight);
-        let lr = config.optim.schedule.at(it);
-        let grads = GradientsParams::from_grads(loss.total.backward(), &model);
-        model = optimizer.step(lr, model, grads);
-        model = model.apply_ema(&output.stats, model_config.ema_decay);
-        state.iteration += 1;
-        window_iters += 1;
-        state.elapsed_secs = elapsed_before + started.elapsed().as_secs_f64();
-        bar.set_position(state.iteration);
-
-        if state.iteration % config.run.log_every == 0 || state.iteration == stop {
-            let scalar = |t: Tensor<1>| t.into_scalar::<f32>() as f64;
-            last_loss = scalar(loss.total);
-            if !last_loss.is_finite() {
-                return Err(TrainError::Config(format!("the loss became {last_loss} at iteration {}; lower the learning rate", state.iteration)));
-            }
-            let its = window_iters as f64 / window_start.elapsed().as_secs_f64();
-            bar.set_message(format!("loss {last_loss:.4} lr {lr:.2e}"));
-            append_metrics(
-                &metrics,
-                &serde_json::json!({
-                    "iteration": state.iteration, "loss": last_loss, "reconstruction": scalar(loss.reconstruction),
-                    "ric": scalar(loss.ric), "lr": lr, "iterations_per_sec": its, "elapsed_secs": state.elapsed_secs,
-                }),
-            )?;
-            window_start = Instant::now();
-            window_iters = 0;
-        }
-        let validate = state.iteration % config.run.validate_every == 0 || state.iteration == total;
-        if validate && !val_set.is_empty() {
-            let eval = evaluate(&model, &val_set, &normalizer, device)?;
-            bar.println(format!(
-                "iteration {}: val MPJPE {:.1} mm, codes used per layer {:?}",
-                state.iteration,
-                eval.mpjpe_mm,
-                eval.usage.iter().map(|u| format!("{:.0}%", u.used * 100.0)).collect::<Vec<_>>()
-            ));
-            append_metrics(&metrics, &serde_json::json!({ "iteration": state.iteration, "validation": eval }))?;
-            validation = Some(eval);
-        }
-        if state.iteration % config.run.checkpoint_every == 0 || state.iteration == stop {
-            write_checkpoint(out, &model, optimizer.to_record(), &state)?;
-            write_component(out, "vq", &model_config, &model, &normalizer, Some(&dataset_name))?;
-        }
-    }
-    bar.finish_and_clear();
-    Ok(TrainSummary { iteration: state.iteration, elapsed_secs: state.elapsed_secs, last_loss, validation })
+    let task = VqTask::new(config, &options.device)?;
+    harness::train(&task, config_text, &config.optim, &config.run, options)
 }

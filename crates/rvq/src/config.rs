@@ -38,6 +38,12 @@ pub struct RvqVaeConfig {
     /// Temperature of the Gumbel-sampled code assignment during training.
     #[config(default = 0.5)]
     pub gumbel_temperature: f64,
+    /// A code whose EMA assignment count falls below this is reset to a batch vector (MoMask:
+    /// 1.0). The count of a code in uniform use settles at (vectors per batch) / codes, 8 for
+    /// MoMask's batch of 256 x 16 tokens; smaller batches need a proportionally smaller
+    /// threshold, or every code looks dead and the codebooks thrash.
+    #[config(default = 1.0)]
+    pub reset_threshold: f64,
 }
 
 impl RvqVaeConfig {

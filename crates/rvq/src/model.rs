@@ -99,8 +99,8 @@ impl RvqVae {
     }
 
     /// Apply the EMA codebook updates of a training step.
-    pub fn apply_ema(self, stats: &[EmaStatistics], decay: f64) -> Self {
-        Self { quantizer: self.quantizer.apply_ema(stats, decay), ..self }
+    pub fn apply_ema(self, stats: &[EmaStatistics], decay: f64, threshold: f64) -> Self {
+        Self { quantizer: self.quantizer.apply_ema(stats, decay, threshold), ..self }
     }
 }
 

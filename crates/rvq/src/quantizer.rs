@@ -125,11 +125,11 @@ impl EmaQuantizer {
     }
 
     /// One EMA step: `sum <- m sum + (1 - m) batch_sum`, `count <- m count + (1 - m) batch_count`,
-    /// codes with `count >= 1` become `sum / count`, the others are reset to batch vectors.
-    pub fn apply_ema(self, stats: &EmaStatistics, decay: f64) -> Self {
+    /// codes with `count >= threshold` become `sum / count`, the others are reset to batch vectors.
+    pub fn apply_ema(self, stats: &EmaStatistics, decay: f64, threshold: f64) -> Self {
         let sum = self.code_sum.val() * decay + stats.code_sum.clone() * (1.0 - decay);
         let count = self.code_count.val() * decay + stats.code_count.clone() * (1.0 - decay);
-        let alive = count.clone().greater_equal_elem(1.0).float().reshape([self.num_codes, 1]);
+        let alive = count.clone().greater_equal_elem(threshold).float().reshape([self.num_codes, 1]);
         let mean = sum.clone() / count.clone().clamp_min(1e-12).reshape([self.num_codes, 1]);
         let codebook = mean * alive.clone() + stats.candidates.clone() * (alive.neg() + 1.0);
         Self {
@@ -167,7 +167,7 @@ mod tests {
         // are reset to batch vectors.
         let assigned = q.assign(x.clone(), None);
         let stats = q.statistics(x.clone(), assigned);
-        let q = q.apply_ema(&stats, 0.0);
+        let q = q.apply_ema(&stats, 0.0, 1.0);
         let c = q.codebook().into_data().convert::<f32>().try_into_vec::<f32>().unwrap();
         assert!((c[2] - 0.9).abs() < 1e-6 && (c[3] - 0.1).abs() < 1e-6, "{c:?}");
         assert!((c[6] - 4.0).abs() < 1e-6 && (c[7] - 4.0).abs() < 1e-6, "{c:?}");

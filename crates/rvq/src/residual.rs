@@ -108,13 +108,13 @@ impl ResidualVq {
     }
 
     /// Apply one EMA step per active layer (`stats[i]` belongs to layer `i`).
-    pub fn apply_ema(self, stats: &[EmaStatistics], decay: f64) -> Self {
+    pub fn apply_ema(self, stats: &[EmaStatistics], decay: f64, threshold: f64) -> Self {
         let layers = self
             .layers
             .into_iter()
             .enumerate()
             .map(|(i, layer)| match stats.get(i) {
-                Some(s) => layer.apply_ema(s, decay),
+                Some(s) => layer.apply_ema(s, decay, threshold),
                 None => layer,
             })
             .collect();

@@ -1,0 +1,52 @@
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Subcommand;
+use maskcontrol_train::model_dir::{pack, ModelDir};
+
+#[derive(Subcommand)]
+pub enum Model {
+    /// Gather trained components (vq, mmm, residual) from run folders into one model folder.
+    Pack {
+        /// Run or model folders, later ones winning for a component they share.
+        #[arg(long = "from", required = true)]
+        from: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// What a model folder holds.
+    Info {
+        #[arg(long, default_value = crate::commands::generate::DEFAULT_MODEL)]
+        model: PathBuf,
+    },
+}
+
+pub fn run(cmd: Model) -> Result<()> {
+    match cmd {
+        Model::Pack { from, out } => {
+            let packed = pack(&from, &out)?;
+            let size: u64 = walk_size(&out);
+            println!("packed {} into {} ({:.1} MB)", packed.join(", "), out.display(), size as f64 / 1e6);
+        }
+        Model::Info { model } => {
+            let dir = ModelDir::open(&model)?;
+            println!("{}", serde_json::to_string_pretty(&dir.manifest)?);
+            println!("{:.1} MB on disk", walk_size(&model) as f64 / 1e6);
+        }
+    }
+    Ok(())
+}
+
+fn walk_size(dir: &std::path::Path) -> u64 {
+    std::fs::read_dir(dir)
+        .map(|entries| {
+            entries
+                .flatten()
+                .map(|e| {
+                    let p = e.path();
+                    if p.is_dir() { walk_size(&p) } else { e.metadata().map_or(0, |m| m.len()) }
+                })
+                .sum()
+        })
+        .unwrap_or(0)
+}

@@ -1,0 +1,141 @@
+//! The transformers and generation, end to end through the CLI on tiny configs and real clips.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::*;
+
+const CLIPS: [&str; 10] = [
+    "dataset-2_walk_normal_001",
+    "dataset-2_walk_active_005",
+    "dataset-2_run_normal_032",
+    "dataset-2_wave-left-hand_normal_013",
+    "dataset-2_wave-right-hand_active_013",
+    "dataset-2_raise-up-right-hand_normal_031",
+    "dataset-2_raise-up-left-hand_elderly_009",
+    "dataset-2_walk-turn-left_normal_003",
+    "dataset-1_bow_active_001",
+    "dataset-1_slash_normal_001",
+];
+
+fn text_encoder() -> PathBuf {
+    let dir = repo().join(maskcontrol_train::text::DEFAULT_DIR);
+    assert!(dir.join("model.safetensors").is_file(), "run scripts/setup-text-encoder.sh");
+    dir
+}
+
+/// A prepared dataset and a tiny tokenizer trained on it.
+fn setup(root: &Path) -> (PathBuf, PathBuf) {
+    let input = root.join("bvh");
+    std::fs::create_dir_all(&input).unwrap();
+    for c in CLIPS {
+        std::fs::copy(bandai_clip(c), input.join(format!("{c}.bvh"))).unwrap();
+    }
+    let dataset = root.join("ds");
+    let o = maskcontrol(&["prepare", "bvh", "--input", path_str(&input), "--out", path_str(&dataset), "--mirror"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let vq = root.join("vq");
+    let config = root.join("vq.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[model]\npreset = \"tiny\"\n[data]\ndataset = \"{}\"\nwindow = 32\nbatch_size = 8\n[optim]\nlr = 2e-3\n[run]\niterations = 20\nout = \"{}\"\nlog_every = 5\n",
+            dataset.display(),
+            vq.display()
+        ),
+    )
+    .unwrap();
+    let o = maskcontrol(&["train", "vq", "--config", path_str(&config), "--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    (dataset, vq)
+}
+
+fn transformer_config(root: &Path, dataset: &Path, vq: &Path, name: &str, out: &Path, iterations: u64) -> PathBuf {
+    let path = root.join(format!("{name}.toml"));
+    std::fs::write(
+        &path,
+        format!(
+            "[model]\npreset = \"tiny\"\n[data]\ndataset = \"{}\"\nvq = \"{}\"\ntext_encoder = \"{}\"\nbatch_size = 16\nmin_frames = 16\n[optim]\nlr = 3e-3\nwarmup_iters = 5\n[run]\niterations = {iterations}\nseed = 5\nout = \"{}\"\nlog_every = 1\nvalidate_every = 1000\ncheckpoint_every = 1000\n",
+            dataset.display(),
+            vq.display(),
+            text_encoder().display(),
+            out.display()
+        ),
+    )
+    .unwrap();
+    path
+}
+
+fn losses(run: &Path) -> Vec<f64> {
+    std::fs::read_to_string(run.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["loss"].as_f64())
+        .collect()
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+#[test]
+fn transformers_learn_and_generation_is_deterministic() {
+    let root = tempfile::tempdir().unwrap();
+    let (dataset, vq) = setup(root.path());
+    // One model folder gets both transformers (each run copies the tokenizer in).
+    let model = root.path().join("model");
+    let mmm = transformer_config(root.path(), &dataset, &vq, "mmm", &model.join("mmm-run"), 60);
+    let o = maskcontrol(&["train", "mmm", "--config", path_str(&mmm), "--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let l = losses(&model.join("mmm-run"));
+    assert!(mean(&l[50..]) < 0.9 * mean(&l[..10]), "masked transformer loss did not fall: {:.3} -> {:.3}", mean(&l[..10]), mean(&l[50..]));
+    let residual = transformer_config(root.path(), &dataset, &model.join("mmm-run"), "residual", &model.join("full"), 60);
+    let o = maskcontrol(&["train", "residual", "--config", path_str(&residual), "--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let l = losses(&model.join("full"));
+    assert!(mean(&l[50..]) < 0.9 * mean(&l[..10]), "residual transformer loss did not fall: {:.3} -> {:.3}", mean(&l[..10]), mean(&l[50..]));
+    // The residual run's folder holds the tokenizer and the residual model; add the masked one.
+    maskcontrol_train::model_dir::copy_component(&model.join("mmm-run"), &model.join("full"), "mmm").unwrap();
+    let full = model.join("full");
+
+    let encoder = text_encoder();
+    let generate = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["generate", "--model", path_str(&full), "--text-encoder", path_str(&encoder), "--out", path_str(out)];
+        args.extend_from_slice(extra);
+        maskcontrol(&args)
+    };
+    let a = root.path().join("a");
+    let b = root.path().join("b");
+    let o = generate(&a, &["--text", "a person waves the right hand", "--length", "80", "--seed", "3"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = generate(&b, &["--text", "a person waves the right hand", "--length", "80", "--seed", "3"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read(a.join("joints.npy")).unwrap(), std::fs::read(b.join("joints.npy")).unwrap(), "same seed, different motion");
+    assert!(a.join("motion.html").is_file() && a.join("features.npy").is_file());
+    let joints = maskcontrol_data::humanml3d::read_joints(&a.join("joints.npy")).unwrap();
+    assert_eq!(joints.len(), 80);
+
+    // Every legal length, and guidance scales 0 and 4, through one prompts file.
+    let prompts = root.path().join("prompts.txt");
+    let lines: String = (40..=196).step_by(4).map(|n| format!("a person walks forward#{n}\n")).collect();
+    std::fs::write(&prompts, lines).unwrap();
+    for cfg in ["0", "4"] {
+        let out = root.path().join(format!("all-{cfg}"));
+        let o = generate(&out, &["--prompts", path_str(&prompts), "--cfg", cfg]);
+        assert!(o.status.success(), "cfg {cfg}: {}", stderr(&o));
+        for (k, n) in (40..=196).step_by(4).enumerate() {
+            let j = maskcontrol_data::humanml3d::read_joints(&out.join(format!("{k:03}-0/joints.npy"))).unwrap();
+            assert_eq!(j.len(), n, "length {n}");
+        }
+    }
+    // An odd length is rounded with a warning.
+    let c = root.path().join("c");
+    let o = generate(&c, &["--text", "someone runs", "--length", "50"]);
+    assert!(o.status.success() && stderr(&o).contains("rounded to 52"), "{}", stderr(&o));
+    // Bad input: no model, a prompts file without lengths.
+    let bad = root.path().join("bad.txt");
+    std::fs::write(&bad, "a person walks\n").unwrap();
+    assert_clean_failure(&generate(&c, &["--prompts", path_str(&bad)]), "caption#length");
+    assert_clean_failure(&maskcontrol(&["generate", "--model", path_str(&dataset), "--text", "x", "--out", path_str(&c)]), "no model folder");
+}

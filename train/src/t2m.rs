@@ -1,0 +1,194 @@
+//! Text-motion samples for the transformers: every (sub-)motion with its captions, tokenized
+//! once by the frozen tokenizer, and the captions embedded once by the frozen text encoder.
+//!
+//! Samples follow HumanML3D's loader: a caption without time tags describes the whole motion;
+//! a tagged one describes the sub-motion between its tags, which becomes a sample of its own.
+//! Samples outside `[min_frames, max_frames]` are skipped. Training crops follow MoMask: the
+//! length rounded down to whole tokens (2/3 of the time) or one token shorter (1/3), at a
+//! random start. Cropping happens on the pre-computed tokens, a small approximation of
+//! re-tokenizing every crop (the tokens at a crop's edges see a little context from outside it).
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use maskcontrol_data::humanml3d::{Dataset, Split, FPS};
+use maskcontrol_motion::{Features, Normalizer, FEATURE_DIM};
+use maskcontrol_rvq::RvqVae;
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+
+use crate::text::TextEncoder;
+use crate::{Result, TrainError};
+
+/// One training sample: a motion's tokens and the captions that describe it.
+#[derive(Clone, Debug)]
+pub struct Sample {
+    pub id: String,
+    /// `[tokens][layers]` code ids.
+    pub tokens: Vec<Vec<i64>>,
+    /// Indices into [`TextMotion::captions`].
+    pub captions: Vec<usize>,
+    /// Frames (a multiple of 4).
+    pub frames: usize,
+}
+
+pub struct TextMotion {
+    pub samples: Vec<Sample>,
+    pub captions: Vec<String>,
+    /// `[captions][dim]`, flattened.
+    pub embeddings: Vec<f32>,
+    pub dim: usize,
+    pub layers: usize,
+}
+
+/// A cropped, padded batch: ids `[b, n, layers]` (padding: -1), token counts, text embeddings.
+pub struct Batch {
+    pub ids: Vec<i64>,
+    pub lens: Vec<usize>,
+    pub n: usize,
+    pub text: Vec<f32>,
+}
+
+impl TextMotion {
+    #[allow(clippy::too_many_arguments)]
+    pub fn load(
+        dataset: &Dataset,
+        split: Split,
+        normalizer: &Normalizer,
+        vq: &RvqVae,
+        encoder: &TextEncoder,
+        min_frames: usize,
+        max_frames: usize,
+        cache: Option<&Path>,
+        device: &Device,
+    ) -> Result<Self> {
+        let vq = vq.valid();
+        let down = vq.downsampling();
+        let mut samples = Vec::new();
+        let mut caption_index: HashMap<String, usize> = HashMap::new();
+        let mut captions: Vec<String> = Vec::new();
+        let mut index_of = |text: &str| -> usize {
+            *caption_index.entry(text.to_string()).or_insert_with(|| {
+                captions.push(text.to_string());
+                captions.len() - 1
+            })
+        };
+        for id in dataset.ids(split)? {
+            let features = dataset.features(&id)?;
+            let mut whole = Vec::new();
+            let mut parts: Vec<(usize, usize, usize)> = Vec::new();
+            for caption in dataset.captions(&id)? {
+                if caption.is_whole_clip() {
+                    whole.push(index_of(&caption.text));
+                } else {
+                    // HumanML3D cuts sub-motions at int(tag * 20).
+                    let (a, b) = ((caption.start * FPS) as usize, ((caption.end * FPS) as usize).min(features.len()));
+                    if b > a {
+                        parts.push((a, b, index_of(&caption.text)));
+                    }
+                }
+            }
+            let mut add = |name: String, frames: &[[f64; FEATURE_DIM]], caps: Vec<usize>| -> Result<()> {
+                let usable = frames.len() / down * down;
+                if frames.len() < min_frames || frames.len() > max_frames || usable == 0 || caps.is_empty() {
+                    return Ok(());
+                }
+                let f = normalizer.normalize(&Features { frames: frames[..usable].to_vec() });
+                let x = Tensor::<3>::from_data(TensorData::new(f.to_flat(), [1, usable, FEATURE_DIM]), device);
+                let ids = crate::vq::ints(vq.encode(x).into_data())?;
+                let layers = vq.num_quantizers();
+                samples.push(Sample { id: name, tokens: ids.chunks(layers).map(<[i64]>::to_vec).collect(), captions: caps, frames: usable });
+                Ok(())
+            };
+            add(id.clone(), &features.frames, whole)?;
+            for (k, (a, b, c)) in parts.into_iter().enumerate() {
+                add(format!("{id}#{k}"), &features.frames[a..b], vec![c])?;
+            }
+        }
+        if samples.is_empty() {
+            return Err(TrainError::Config(format!(
+                "the {split} split of {} has no captioned motion of {min_frames}..={max_frames} frames",
+                dataset.root.display()
+            )));
+        }
+        let embeddings = embed_cached(encoder, &captions, cache, device)?;
+        Ok(Self { samples, captions, embeddings, dim: encoder.dim(), layers: vq.num_quantizers() })
+    }
+
+    /// A random training batch: random samples, random captions, MoMask's random crops.
+    pub fn random_batch(&self, rng: &mut ChaCha8Rng, batch: usize) -> Batch {
+        let picks: Vec<(usize, usize, usize, usize)> = (0..batch)
+            .map(|_| {
+                let index = rng.random_range(0..self.samples.len());
+                let s = &self.samples[index];
+                let caption = s.captions[rng.random_range(0..s.captions.len())];
+                let tokens = s.tokens.len();
+                let len = if tokens > 1 && rng.random::<f64>() < 1.0 / 3.0 { tokens - 1 } else { tokens };
+                let start = rng.random_range(0..=tokens - len);
+                (index, caption, start, len)
+            })
+            .collect();
+        self.assemble(&picks)
+    }
+
+    /// Every sample once, whole, with its first caption (validation), in batches.
+    pub fn fixed_batches(&self, batch: usize) -> Vec<Batch> {
+        let picks: Vec<(usize, usize, usize, usize)> = self.samples.iter().enumerate().map(|(i, s)| (i, s.captions[0], 0, s.tokens.len())).collect();
+        picks.chunks(batch.max(1)).map(|c| self.assemble(c)).collect()
+    }
+
+    fn assemble(&self, picks: &[(usize, usize, usize, usize)]) -> Batch {
+        let n = picks.iter().map(|p| p.3).max().unwrap_or(1);
+        let layers = self.layers;
+        let mut ids = vec![-1i64; picks.len() * n * layers];
+        let mut text = Vec::with_capacity(picks.len() * self.dim);
+        for (k, (sample, caption, start, len)) in picks.iter().enumerate() {
+            for t in 0..*len {
+                let token = &self.samples[*sample].tokens[start + t];
+                ids[(k * n + t) * layers..(k * n + t + 1) * layers].copy_from_slice(token);
+            }
+            text.extend_from_slice(&self.embeddings[caption * self.dim..(caption + 1) * self.dim]);
+        }
+        Batch { ids, lens: picks.iter().map(|p| p.3).collect(), n, text }
+    }
+}
+
+impl Batch {
+    pub fn size(&self) -> usize {
+        self.lens.len()
+    }
+
+    /// Ids of one quantizer layer `[b * n]`, padding replaced by `pad`.
+    pub fn layer(&self, layer: usize, layers: usize, pad: i64) -> Vec<i64> {
+        self.ids.chunks(layers).map(|t| if t[layer] < 0 { pad } else { t[layer] }).collect()
+    }
+
+    pub fn text_tensor(&self, dim: usize, device: &Device) -> Tensor<2> {
+        Tensor::from_data(TensorData::new(self.text.clone(), [self.size(), dim]), device)
+    }
+}
+
+/// Caption embeddings, from `cache` (an .npy next to a captions list) when it holds exactly
+/// these captions for this encoder, else computed and written there.
+fn embed_cached(encoder: &TextEncoder, captions: &[String], cache: Option<&Path>, device: &Device) -> Result<Vec<f32>> {
+    let key = format!("{}\n{}", encoder.name, captions.join("\n"));
+    if let Some(dir) = cache {
+        let (list, values) = (dir.join("captions.txt"), dir.join("embeddings.npy"));
+        if std::fs::read_to_string(&list).ok().as_deref() == Some(key.as_str()) {
+            if let Ok(a) = maskcontrol_data::npy::read(&values) {
+                if a.shape == [captions.len(), encoder.dim()] {
+                    return Ok(a.data);
+                }
+            }
+        }
+        let refs: Vec<&str> = captions.iter().map(String::as_str).collect();
+        let flat: Vec<f32> = encoder.embed(&refs, 128, device)?.into_iter().flatten().collect();
+        maskcontrol_data::npy::write_f32(&values, &[captions.len(), encoder.dim()], &flat)?;
+        maskcontrol_data::fsutil::write_text_atomic(&list, &key)?;
+        return Ok(flat);
+    }
+    let refs: Vec<&str> = captions.iter().map(String::as_str).collect();
+    Ok(encoder.embed(&refs, 128, device)?.into_iter().flatten().collect())
+}

@@ -1,0 +1,92 @@
+//! Does generated motion follow the text? Physical checks on captions from a dataset split:
+//! "walk" prompts must move the pelvis more than 1 m, "wave"/"raise hands" prompts less than
+//! 0.3 m, "raise up the right hand" must lift the right wrist 0.2 m above the left (and the
+//! mirror). The same checks on the ground-truth clips show that they are fair.
+
+use maskcontrol_data::bandai::parse_bandai_name;
+use maskcontrol_data::humanml3d::{Dataset, Split};
+use maskcontrol_eval::physical::{check, expectation_of_label, Check, Expectation, Side};
+use maskcontrol_mmm::generate::GenerationConfig;
+use maskcontrol_motion::recover_from_ric;
+use serde::Serialize;
+
+use crate::generation::Generator;
+use crate::Result;
+
+/// One prompt: a caption of a clip, that clip's length, and what the checks expect.
+#[derive(Clone, Debug, Serialize)]
+pub struct Case {
+    pub clip: String,
+    pub caption: String,
+    pub frames: usize,
+    pub expectation: Expectation,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct CaseResult {
+    pub case: Case,
+    pub ground_truth: Check,
+    /// One check per seed.
+    pub generated: Vec<Check>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Report {
+    pub seeds: Vec<u64>,
+    pub results: Vec<CaseResult>,
+    pub generated_pass_rate: f64,
+    pub ground_truth_pass_rate: f64,
+}
+
+const CATEGORIES: [Expectation; 4] = [
+    Expectation::Walk,
+    Expectation::Wave,
+    Expectation::RaiseHand(Side::Right),
+    Expectation::RaiseHand(Side::Left),
+];
+
+/// Up to `per_category` clips of each checked kind from `split` (original clips, not mirrored
+/// copies), spread over the split, each with its first caption, its length rounded to whole
+/// tokens within 40..196 frames.
+pub fn select(dataset: &Dataset, split: Split, per_category: usize) -> Result<Vec<Case>> {
+    let ids = dataset.ids(split)?;
+    let mut cases = Vec::new();
+    for category in CATEGORIES {
+        let matching: Vec<&String> = ids
+            .iter()
+            .filter(|id| !id.starts_with('M'))
+            .filter(|id| {
+                let stem = id.split("-w").next().unwrap_or(id);
+                parse_bandai_name(stem).and_then(|(content, _)| expectation_of_label(&content)) == Some(category)
+            })
+            .collect();
+        let step = (matching.len() as f64 / per_category.max(1) as f64).max(1.0);
+        for k in 0..per_category.min(matching.len()) {
+            let id = matching[(k as f64 * step) as usize];
+            let captions = dataset.captions(id)?;
+            let Some(caption) = captions.first() else { continue };
+            let frames = dataset.features(id)?.len();
+            cases.push(Case { clip: id.clone(), caption: caption.text.clone(), frames: (frames / 4 * 4).clamp(40, 196), expectation: category });
+        }
+    }
+    Ok(cases)
+}
+
+pub fn run(generator: &Generator, dataset: &Dataset, cases: &[Case], seeds: &[u64], config: &GenerationConfig) -> Result<Report> {
+    let prompts: Vec<(String, usize)> = cases.iter().map(|c| (c.caption.clone(), c.frames)).collect();
+    let mut generated: Vec<Vec<Check>> = vec![Vec::new(); cases.len()];
+    for seed in seeds {
+        for (k, motion) in generator.generate(&prompts, config, *seed)?.iter().enumerate() {
+            generated[k].push(check(&recover_from_ric(motion), cases[k].expectation));
+        }
+    }
+    let mut results = Vec::with_capacity(cases.len());
+    for (case, generated) in cases.iter().zip(generated) {
+        let truth = check(&dataset.joints(&case.clip)?, case.expectation);
+        results.push(CaseResult { case: case.clone(), ground_truth: truth, generated });
+    }
+    let total = (results.len() * seeds.len()).max(1) as f64;
+    let generated_pass_rate = results.iter().flat_map(|r| &r.generated).filter(|c| c.pass).count() as f64 / total;
+    let ground_truth_pass_rate = results.iter().filter(|r| r.ground_truth.pass).count() as f64 / results.len().max(1) as f64;
+    Ok(Report { seeds: seeds.to_vec(), results, generated_pass_rate, ground_truth_pass_rate })
+}

@@ -1,0 +1,304 @@
+//! Training the masked transformer (`train mmm`) and the residual transformer
+//! (`train residual`) on a frozen tokenizer and a frozen text encoder.
+
+use std::path::{Path, PathBuf};
+
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use maskcontrol_data::humanml3d::{Dataset, Split};
+use maskcontrol_mmm::generate::padding_mask;
+use maskcontrol_mmm::masking::{corrupt, cross_entropy, LossTokens};
+use maskcontrol_mmm::{MaskTransformer, MaskTransformerConfig, ResidualTransformer, ResidualTransformerConfig};
+use maskcontrol_motion::Normalizer;
+use rand::RngExt;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{self, OptimSection, RunSection};
+use crate::harness::{self, RunOptions, Step, Task, TrainSummary};
+use crate::model_dir::{copy_component, write_component, ModelDir};
+use crate::rng::{generator, Stream};
+use crate::t2m::{Batch, TextMotion};
+use crate::text::TextEncoder;
+use crate::{Result, TrainError};
+
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct T2mData {
+    /// HumanML3D-layout dataset folder.
+    pub dataset: PathBuf,
+    /// Model folder of the trained tokenizer (frozen).
+    pub vq: PathBuf,
+    /// Sentence encoder folder (frozen) [default: data/text-encoder/all-MiniLM-L6-v2].
+    #[serde(default)]
+    pub text_encoder: Option<PathBuf>,
+    pub batch_size: usize,
+    /// Motions (or tagged sub-motions) shorter than this are skipped (HumanML3D: 40).
+    #[serde(default = "forty")]
+    pub min_frames: usize,
+    #[serde(default = "max_frames")]
+    pub max_frames: usize,
+}
+
+fn forty() -> usize {
+    40
+}
+
+fn max_frames() -> usize {
+    196
+}
+
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct T2mLoss {
+    /// Cross-entropy on all tokens (MaskControl) or on masked ones only (MoMask).
+    #[serde(default)]
+    pub tokens: LossTokens,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct T2mTrainConfig {
+    #[serde(default)]
+    pub model: toml::Table,
+    pub data: T2mData,
+    pub optim: OptimSection,
+    #[serde(default)]
+    pub loss: T2mLoss,
+    pub run: RunSection,
+}
+
+impl T2mTrainConfig {
+    pub fn parse(text: &str, origin: &str) -> Result<Self> {
+        let c: Self = config::parse(text, origin)?;
+        if c.data.batch_size == 0 || c.run.iterations == 0 {
+            return Err(TrainError::Config(format!("{origin}: batch_size and iterations must be positive")));
+        }
+        Ok(c)
+    }
+}
+
+/// What both transformer tasks load: the frozen parts and the samples.
+struct Shared {
+    config: T2mTrainConfig,
+    normalizer: Normalizer,
+    train: TextMotion,
+    val: Option<TextMotion>,
+    text_encoder: String,
+}
+
+impl Shared {
+    fn load(config: &T2mTrainConfig, text_dim_expected: usize, device: &Device) -> Result<Self> {
+        let vq_dir = ModelDir::open(&config.data.vq)?;
+        let normalizer = vq_dir.normalizer()?;
+        let vq = vq_dir.load_vq(device)?;
+        let encoder_dir = config.data.text_encoder.clone().unwrap_or_else(crate::text::default_dir);
+        let encoder = TextEncoder::load(&encoder_dir, &device.clone().inner())?;
+        if encoder.dim() != text_dim_expected {
+            return Err(TrainError::Config(format!(
+                "the text encoder {} gives {}-d embeddings, but [model] text_dim is {text_dim_expected}",
+                encoder_dir.display(),
+                encoder.dim()
+            )));
+        }
+        let dataset = Dataset::open(&config.data.dataset)?;
+        let cache = config.run.out.join("text-cache");
+        std::fs::create_dir_all(&cache).map_err(|e| TrainError::Checkpoint(format!("{}: cannot create: {e}", cache.display())))?;
+        let inner = device.clone().inner();
+        let (lo, hi) = (config.data.min_frames, config.data.max_frames);
+        let train = TextMotion::load(&dataset, Split::Train, &normalizer, &vq, &encoder, lo, hi, Some(&cache.join("train")), &inner)?;
+        let val = TextMotion::load(&dataset, Split::Val, &normalizer, &vq, &encoder, lo, hi, Some(&cache.join("val")), &inner).ok();
+        Ok(Self { config: config.clone(), normalizer, train, val, text_encoder: encoder.name })
+    }
+
+    /// Text embeddings with classifier-free-guidance dropout: each sample's text is zeroed
+    /// with probability `p`.
+    fn text(&self, batch: &Batch, p: f64, rng: &mut rand_chacha::ChaCha8Rng, device: &Device) -> Tensor<2> {
+        let keep: Vec<f32> = (0..batch.size()).map(|_| if rng.random::<f64>() < p { 0.0 } else { 1.0 }).collect();
+        let keep = Tensor::<2>::from_data(TensorData::new(keep, [batch.size(), 1]), device);
+        batch.text_tensor(self.train.dim, device) * keep
+    }
+
+    fn save<C: Serialize, M: burn::store::ModuleSnapshot>(&self, out: &Path, name: &str, config: &C, model: &M) -> Result<()> {
+        copy_component(&self.config.data.vq, out, "vq")?;
+        write_component(out, name, config, model, &self.normalizer, Some(&self.config.data.dataset.to_string_lossy()))?;
+        crate::model_dir::set_text_encoder(out, &self.text_encoder, self.train.dim)
+    }
+}
+
+fn ids_tensor(ids: Vec<i64>, b: usize, n: usize, device: &Device) -> Tensor<2, Int> {
+    Tensor::from_data(TensorData::new(ids, [b, n]), device)
+}
+
+/// The masked transformer as a [`Task`].
+pub struct MmmTask {
+    shared: Shared,
+    model_config: MaskTransformerConfig,
+}
+
+pub const MMM_PRESETS: fn() -> Vec<(&'static str, MaskTransformerConfig)> =
+    || vec![("paper", MaskTransformerConfig::paper()), ("cpu", MaskTransformerConfig::cpu()), ("tiny", MaskTransformerConfig::tiny())];
+
+pub const RESIDUAL_PRESETS: fn() -> Vec<(&'static str, ResidualTransformerConfig)> =
+    || vec![("paper", ResidualTransformerConfig::paper()), ("cpu", ResidualTransformerConfig::cpu()), ("tiny", ResidualTransformerConfig::tiny())];
+
+impl MmmTask {
+    pub fn new(config: &T2mTrainConfig, device: &Device) -> Result<Self> {
+        let model_config: MaskTransformerConfig = config::model_from_section(&config.model, &MMM_PRESETS())?;
+        let shared = Shared::load(config, model_config.text_dim, device)?;
+        Ok(Self { shared, model_config })
+    }
+
+    /// Corrupted input ids, labels and padding of a batch.
+    fn corrupted(&self, batch: &Batch, uniform: &mut dyn FnMut() -> f64, device: &Device) -> (Tensor<2, Int>, Tensor<2, Int>, Tensor<2, Bool>) {
+        let (b, n) = (batch.size(), batch.n);
+        let pad = self.model_config.pad_id() as i64;
+        let ids = batch.layer(0, self.shared.train.layers, pad);
+        let c = corrupt(&ids, &batch.lens, n, self.model_config.num_codes, self.shared.config.loss.tokens, uniform);
+        (ids_tensor(c.input, b, n, device), ids_tensor(c.labels, b, n, device), padding_mask(&batch.lens, n, device))
+    }
+}
+
+impl Task for MmmTask {
+    type Model = MaskTransformer;
+
+    fn init(&self, device: &Device) -> Result<MaskTransformer> {
+        Ok(self.model_config.init(device))
+    }
+
+    fn step(&self, model: &MaskTransformer, iteration: u64, seed: u64, device: &Device) -> Result<Step<MaskTransformer>> {
+        let batch = self.shared.train.random_batch(&mut generator(seed, iteration, Stream::Data), self.shared.config.data.batch_size);
+        let mut rng = generator(seed, iteration, Stream::Model);
+        let text = self.shared.text(&batch, self.model_config.cond_drop_prob, &mut rng, device);
+        let (input, labels, padding) = self.corrupted(&batch, &mut || rng.random::<f64>(), device);
+        let logits = model.forward_ids(input, text, padding);
+        let (loss, accuracy) = cross_entropy(logits, labels);
+        Ok(Step { loss, logs: vec![("accuracy", accuracy)], after: None })
+    }
+
+    fn validate(&self, model: &MaskTransformer, device: &Device) -> Result<Option<(serde_json::Value, String)>> {
+        let Some(val) = &self.shared.val else { return Ok(None) };
+        let model = model.valid();
+        let device = device.clone().inner();
+        let mut rng = generator(0, 0, Stream::Model);
+        let (mut loss, mut acc, mut count) = (0.0, 0.0, 0.0);
+        for batch in val.fixed_batches(64) {
+            let (input, labels, padding) = self.corrupted(&batch, &mut || rng.random::<f64>(), &device);
+            let logits = model.forward_ids(input, batch.text_tensor(val.dim, &device), padding);
+            let (l, a) = cross_entropy(logits, labels);
+            let w = batch.size() as f64;
+            loss += l.into_scalar::<f32>() as f64 * w;
+            acc += a.into_scalar::<f32>() as f64 * w;
+            count += w;
+        }
+        let (loss, acc) = (loss / count, acc / count);
+        Ok(Some((serde_json::json!({ "cross_entropy": loss, "accuracy": acc, "samples": val.samples.len() }), format!("val cross-entropy {loss:.3}, accuracy {:.1}%", acc * 100.0))))
+    }
+
+    fn save(&self, out: &Path, model: &MaskTransformer) -> Result<()> {
+        self.shared.save(out, "mmm", &self.model_config, model)
+    }
+}
+
+/// The residual transformer as a [`Task`].
+pub struct ResidualTask {
+    shared: Shared,
+    model_config: ResidualTransformerConfig,
+}
+
+impl ResidualTask {
+    pub fn new(config: &T2mTrainConfig, device: &Device) -> Result<Self> {
+        let model_config: ResidualTransformerConfig = config::model_from_section(&config.model, &RESIDUAL_PRESETS())?;
+        let shared = Shared::load(config, model_config.text_dim, device)?;
+        if shared.train.layers != model_config.num_quantizers {
+            return Err(TrainError::Config(format!(
+                "[model] num_quantizers is {} but the tokenizer has {} layers",
+                model_config.num_quantizers, shared.train.layers
+            )));
+        }
+        Ok(Self { shared, model_config })
+    }
+
+    /// Summed embeddings of the layers below each sample's target layer, the target ids and the
+    /// padding.
+    fn inputs(&self, model: &ResidualTransformer, batch: &Batch, targets: &[usize], device: &Device) -> (Tensor<3>, Tensor<2, Int>, Tensor<2, Bool>) {
+        let (b, n, layers) = (batch.size(), batch.n, self.shared.train.layers);
+        let pad = model.pad_id() as i64;
+        let mut history: Option<Tensor<3>> = None;
+        for j in 0..layers - 1 {
+            let below: Vec<f32> = targets.iter().map(|q| if j < *q { 1.0 } else { 0.0 }).collect();
+            let below = Tensor::<3>::from_data(TensorData::new(below, [b, 1, 1]), device);
+            let e = model.embed(j, ids_tensor(batch.layer(j, layers, pad), b, n, device)) * below;
+            history = Some(match history {
+                Some(h) => h + e,
+                None => e,
+            });
+        }
+        let labels: Vec<i64> = (0..b).flat_map(|k| (0..n).map(move |t| (k, t))).map(|(k, t)| batch.ids[(k * n + t) * layers + targets[k]]).collect();
+        (history.expect("at least one layer"), ids_tensor(labels, b, n, device), padding_mask(&batch.lens, n, device))
+    }
+}
+
+impl Task for ResidualTask {
+    type Model = ResidualTransformer;
+
+    fn init(&self, device: &Device) -> Result<ResidualTransformer> {
+        Ok(self.model_config.init(device))
+    }
+
+    fn step(&self, model: &ResidualTransformer, iteration: u64, seed: u64, device: &Device) -> Result<Step<ResidualTransformer>> {
+        let batch = self.shared.train.random_batch(&mut generator(seed, iteration, Stream::Data), self.shared.config.data.batch_size);
+        let mut rng = generator(seed, iteration, Stream::Model);
+        let text = self.shared.text(&batch, self.model_config.cond_drop_prob, &mut rng, device);
+        // Target layer q in 1..layers, biased towards low layers (MoMask's q_schedule).
+        let top = self.model_config.num_quantizers - 2;
+        let targets: Vec<usize> = (0..batch.size())
+            .map(|_| {
+                let u: f64 = rng.random();
+                ((1.0 - (std::f64::consts::FRAC_PI_2 * u).cos()) * top as f64).round() as usize + 1
+            })
+            .collect();
+        let (history, labels, padding) = self.inputs(model, &batch, &targets, device);
+        let logits = model.forward(history, &targets, text, padding);
+        let (loss, accuracy) = cross_entropy(logits, labels);
+        Ok(Step { loss, logs: vec![("accuracy", accuracy)], after: None })
+    }
+
+    fn validate(&self, model: &ResidualTransformer, device: &Device) -> Result<Option<(serde_json::Value, String)>> {
+        let Some(val) = &self.shared.val else { return Ok(None) };
+        let model = model.valid();
+        let device = device.clone().inner();
+        let layers = self.model_config.num_quantizers;
+        let mut per_layer = vec![(0.0, 0.0, 0.0); layers - 1];
+        for batch in val.fixed_batches(64) {
+            for q in 1..layers {
+                let targets = vec![q; batch.size()];
+                let (history, labels, padding) = self.inputs(&model, &batch, &targets, &device);
+                let logits = model.forward(history, &targets, batch.text_tensor(val.dim, &device), padding);
+                let (l, a) = cross_entropy(logits, labels);
+                let w = batch.size() as f64;
+                let e = &mut per_layer[q - 1];
+                e.0 += l.into_scalar::<f32>() as f64 * w;
+                e.1 += a.into_scalar::<f32>() as f64 * w;
+                e.2 += w;
+            }
+        }
+        let acc: Vec<f64> = per_layer.iter().map(|e| e.1 / e.2).collect();
+        let ce: Vec<f64> = per_layer.iter().map(|e| e.0 / e.2).collect();
+        let summary = format!("val accuracy per layer {:?}", acc.iter().map(|a| format!("{:.1}%", a * 100.0)).collect::<Vec<_>>());
+        Ok(Some((serde_json::json!({ "cross_entropy": ce, "accuracy": acc }), summary)))
+    }
+
+    fn save(&self, out: &Path, model: &ResidualTransformer) -> Result<()> {
+        self.shared.save(out, "residual", &self.model_config, model)
+    }
+}
+
+pub fn train_mmm(text: &str, config: &T2mTrainConfig, options: &RunOptions) -> Result<TrainSummary> {
+    let task = MmmTask::new(config, &options.device)?;
+    harness::train(&task, text, &config.optim, &config.run, options)
+}
+
+pub fn train_residual(text: &str, config: &T2mTrainConfig, options: &RunOptions) -> Result<TrainSummary> {
+    let task = ResidualTask::new(config, &options.device)?;
+    harness::train(&task, text, &config.optim, &config.run, options)
+}
