@@ -6,18 +6,6 @@ use std::path::{Path, PathBuf};
 
 use common::*;
 
-const CLIPS: [&str; 10] = [
-    "dataset-2_walk_normal_001",
-    "dataset-2_walk_active_005",
-    "dataset-2_run_normal_032",
-    "dataset-2_wave-left-hand_normal_013",
-    "dataset-2_wave-right-hand_active_013",
-    "dataset-2_raise-up-right-hand_normal_031",
-    "dataset-2_raise-up-left-hand_elderly_009",
-    "dataset-2_walk-turn-left_normal_003",
-    "dataset-1_bow_active_001",
-    "dataset-1_slash_normal_001",
-];
 
 fn text_encoder() -> PathBuf {
     let dir = repo().join(maskcontrol_train::text::DEFAULT_DIR);
@@ -27,14 +15,7 @@ fn text_encoder() -> PathBuf {
 
 /// A prepared dataset and a tiny tokenizer trained on it.
 fn setup(root: &Path) -> (PathBuf, PathBuf) {
-    let input = root.join("bvh");
-    std::fs::create_dir_all(&input).unwrap();
-    for c in CLIPS {
-        std::fs::copy(bandai_clip(c), input.join(format!("{c}.bvh"))).unwrap();
-    }
-    let dataset = root.join("ds");
-    let o = maskcontrol(&["prepare", "bvh", "--input", path_str(&input), "--out", path_str(&dataset), "--mirror"]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let dataset = prepare_clips(root, &TRAINING_CLIPS);
     let vq = root.join("vq");
     let config = root.join("vq.toml");
     std::fs::write(

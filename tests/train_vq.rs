@@ -8,30 +8,9 @@ use burn::tensor::Device;
 use common::*;
 use maskcontrol_train::model_dir::ModelDir;
 
-/// Real clips of varied content, enough for a train split.
-const CLIPS: [&str; 10] = [
-    "dataset-2_walk_normal_001",
-    "dataset-2_walk_active_005",
-    "dataset-2_run_normal_032",
-    "dataset-2_wave-left-hand_normal_013",
-    "dataset-2_wave-right-hand_active_013",
-    "dataset-2_raise-up-right-hand_normal_031",
-    "dataset-2_raise-up-left-hand_elderly_009",
-    "dataset-2_walk-turn-left_normal_003",
-    "dataset-1_bow_active_001",
-    "dataset-1_slash_normal_001",
-];
 
 fn prepared_dataset(root: &Path) -> PathBuf {
-    let input = root.join("bvh");
-    std::fs::create_dir_all(&input).unwrap();
-    for c in CLIPS {
-        std::fs::copy(bandai_clip(c), input.join(format!("{c}.bvh"))).unwrap();
-    }
-    let out = root.join("ds");
-    let o = maskcontrol(&["prepare", "bvh", "--input", path_str(&input), "--out", path_str(&out), "--mirror"]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    out
+    prepare_clips(root, &TRAINING_CLIPS)
 }
 
 fn tiny_config(root: &Path, dataset: &Path, out: &str, iterations: u64) -> PathBuf {

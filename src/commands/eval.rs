@@ -44,7 +44,7 @@ pub fn run(cmd: Eval, backend: Option<Backend>) -> Result<()> {
     if cases.is_empty() {
         anyhow::bail!("{}: no walk / wave / raise-hand clips in that split", data.display());
     }
-    let encoder = text_encoder.unwrap_or_else(maskcontrol_train::text::default_dir);
+    let encoder = super::text_encoder_dir(text_encoder)?;
     let generator = Generator::load(&model, &encoder, &device)?;
     let seeds: Vec<u64> = (0..seeds).map(|s| 1000 + s).collect();
     let report = text_checks::run(&generator, &dataset, &cases, &seeds, &GenerationConfig::default())?;

@@ -120,7 +120,7 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
         sampling,
     };
     let device = backend::device(backend.unwrap_or(Backend::Cpu))?;
-    let encoder = a.text_encoder.clone().unwrap_or_else(maskcontrol_train::text::default_dir);
+    let encoder = super::text_encoder_dir(a.text_encoder.clone())?;
     let start = std::time::Instant::now();
     let generator = Generator::load(&model, &encoder, &device)?;
     let batch: Vec<(String, usize)> = prompts.iter().flat_map(|p| std::iter::repeat_n(p.clone(), a.repeats)).collect();

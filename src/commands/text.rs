@@ -2,7 +2,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 use clap::Subcommand;
-use maskcontrol_train::text::{default_dir, TextEncoder};
+use maskcontrol_train::text::TextEncoder;
 
 use crate::backend::{self, Backend};
 
@@ -28,7 +28,7 @@ pub fn run(cmd: Text, backend: Option<Backend>) -> Result<()> {
         bail!("--text must not be empty");
     }
     let device = backend::device(backend.unwrap_or(Backend::Cpu))?;
-    let dir = model_dir.unwrap_or_else(default_dir);
+    let dir = super::text_encoder_dir(model_dir)?;
     let encoder = TextEncoder::load(&dir, &device)?;
     let refs: Vec<&str> = texts.iter().map(String::as_str).collect();
     let embeddings = encoder.embed(&refs, 64, &device)?;

@@ -15,8 +15,8 @@ use crate::backend::{self, Backend};
 pub enum Vq {
     /// Encode a motion into tokens and decode it back; prints the MPJPE against the input.
     Reconstruct {
-        /// Model folder (from `maskcontrol train vq`).
-        #[arg(long)]
+        /// Model folder (from `maskcontrol train vq`) [default: models/cpu].
+        #[arg(long, default_value = crate::commands::generate::DEFAULT_MODEL)]
         model: PathBuf,
         /// Raw features (frames x 263), as in new_joint_vecs/.
         #[arg(long)]
@@ -27,7 +27,8 @@ pub enum Vq {
     },
     /// MPJPE and codebook usage of the tokenizer on a dataset split.
     Eval {
-        #[arg(long)]
+        /// Model folder [default: models/cpu].
+        #[arg(long, default_value = crate::commands::generate::DEFAULT_MODEL)]
         model: PathBuf,
         /// HumanML3D-layout dataset folder.
         #[arg(long)]
@@ -86,7 +87,7 @@ pub fn run(cmd: Vq, backend: Option<Backend>) -> Result<()> {
             let set = MotionSet::load(&dataset, split.into(), &normalizer, 4, 0)?;
             let threshold = dir.vq_config()?.reset_threshold;
             let eval = evaluate(&vq, &set, &normalizer, threshold, &device)?;
-            println!("{} motions: MPJPE {:.2} mm", eval.motions, eval.mpjpe_mm);
+            println!("{} motions: MPJPE {:.2} mm (global joints), {:.2} mm root-aligned", eval.motions, eval.mpjpe_mm, eval.root_aligned_mpjpe_mm);
             for (l, (u, d)) in eval.usage.iter().zip(&eval.dead).enumerate() {
                 println!("  layer {l}: {:.1}% of codes used, perplexity {:.1}, {:.1}% dead (EMA count < {threshold})", u.used * 100.0, u.perplexity, d * 100.0);
             }

@@ -16,6 +16,19 @@ pub fn mpjpe_mm(pred: &Joints, target: &Joints) -> f64 {
     1000.0 * sum / n.max(1) as f64
 }
 
+/// MPJPE after putting both motions' pelvis at the origin on every frame (MoMask's
+/// `calculate_mpjpe`): the pose error without the trajectory error.
+pub fn root_aligned_mpjpe_mm(pred: &Joints, target: &Joints) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (p, t) in pred.frames.iter().zip(&target.frames) {
+        for (a, b) in p.iter().zip(t) {
+            sum += norm(sub(sub(*a, p[0]), sub(*b, t[0])));
+            n += 1;
+        }
+    }
+    1000.0 * sum / n.max(1) as f64
+}
+
 /// How one codebook is used over a set of motions.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct CodebookUsage {

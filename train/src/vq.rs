@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::{self, DataSection, OptimSection, RunSection};
 use crate::harness::{self, RunOptions, Step, Task, TrainSummary};
 use crate::data::{MotionSet, WindowSampler};
-use crate::metrics::{mpjpe_mm, CodebookUsage};
+use crate::metrics::{mpjpe_mm, root_aligned_mpjpe_mm, CodebookUsage};
 use crate::model_dir::write_component;
 use crate::rng::{generator, Stream};
 use crate::{Result, TrainError};
@@ -90,6 +90,9 @@ pub struct VqEvaluation {
     pub motions: usize,
     /// Mean per-joint position error of the reconstructed global joints, in millimetres.
     pub mpjpe_mm: f64,
+    /// The same with the pelvis of both motions at the origin on every frame (MoMask's
+    /// definition): the pose error without the trajectory drift.
+    pub root_aligned_mpjpe_mm: f64,
     pub usage: Vec<CodebookUsage>,
     /// Fraction of codes per layer whose EMA count is below the reset threshold (the ones the
     /// next training step would reset).
@@ -131,7 +134,7 @@ pub fn evaluate(model: &RvqVae, set: &MotionSet, normalizer: &Normalizer, reset_
     let layers = model.num_quantizers();
     let codes = model.codebook(0).dims()[0];
     let mut counts = vec![vec![0u64; codes]; layers];
-    let (mut error_sum, mut frames_sum) = (0.0, 0usize);
+    let (mut error_sum, mut aligned_sum, mut frames_sum) = (0.0, 0.0, 0usize);
     for motion in &set.motions {
         let frames = motion.len() / FEATURE_DIM / 4 * 4;
         if frames == 0 {
@@ -153,12 +156,14 @@ pub fn evaluate(model: &RvqVae, set: &MotionSet, normalizer: &Normalizer, reset_
         let pred = to_joints(&y)?;
         let target = to_joints(&motion[..frames * FEATURE_DIM])?;
         error_sum += mpjpe_mm(&pred, &target) * frames as f64;
+        aligned_sum += root_aligned_mpjpe_mm(&pred, &target) * frames as f64;
         frames_sum += frames;
     }
     let dead = (0..layers).map(|l| dead_code_fraction(&model, l, reset_threshold)).collect();
     Ok(VqEvaluation {
         motions: set.len(),
         mpjpe_mm: error_sum / frames_sum.max(1) as f64,
+        root_aligned_mpjpe_mm: aligned_sum / frames_sum.max(1) as f64,
         usage: counts.iter().map(|c| CodebookUsage::from_counts(c)).collect(),
         dead,
     })
@@ -259,7 +264,7 @@ impl Task for VqTask {
         }
         let eval = evaluate(model, &self.val_set, &self.normalizer, self.model_config.reset_threshold, device)?;
         let used: Vec<String> = eval.usage.iter().map(|u| format!("{:.0}%", u.used * 100.0)).collect();
-        let summary = format!("val MPJPE {:.1} mm, codes used per layer {used:?}", eval.mpjpe_mm);
+        let summary = format!("val MPJPE {:.1} mm (root-aligned {:.1} mm), codes used per layer {used:?}", eval.mpjpe_mm, eval.root_aligned_mpjpe_mm);
         Ok(Some((serde_json::to_value(&eval).expect("serialises"), summary)))
     }
 

@@ -65,17 +65,15 @@ fn parse(bytes: &[u8]) -> std::result::Result<Array, String> {
 
 /// Write a float32 C-order `.npy` atomically.
 pub fn write_f32(path: &Path, shape: &[usize], data: &[f32]) -> Result<()> {
-    check_len(path, shape, data.len())?;
-    let dims: Vec<u64> = shape.iter().map(|d| *d as u64).collect();
-    write_atomic(path, |w| {
-        let mut writer = npyz::WriteOptions::new().default_dtype().shape(&dims).writer(w).begin_nd()?;
-        writer.extend(data.iter().copied())?;
-        writer.finish()
-    })
+    write(path, shape, data)
 }
 
 /// Write a float64 C-order `.npy` atomically.
 pub fn write_f64(path: &Path, shape: &[usize], data: &[f64]) -> Result<()> {
+    write(path, shape, data)
+}
+
+fn write<T: npyz::AutoSerialize + Copy>(path: &Path, shape: &[usize], data: &[T]) -> Result<()> {
     check_len(path, shape, data.len())?;
     let dims: Vec<u64> = shape.iter().map(|d| *d as u64).collect();
     write_atomic(path, |w| {

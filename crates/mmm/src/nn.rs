@@ -60,3 +60,17 @@ impl OutputHead {
         self.out.forward(self.norm.forward(self.gelu.forward(self.dense.forward(x))))
     }
 }
+
+/// Classifier-free guidance `l_u + s (l_c - l_u)`, with the conditional and unconditional passes
+/// in one batch: `forward` gets the inputs twice over, the second half with zeroed text.
+pub fn guided(text: Tensor<2>, scale: f64, forward: impl Fn(Tensor<2>, usize) -> Tensor<3>) -> Tensor<3> {
+    let b = text.dims()[0];
+    if scale == 1.0 {
+        return forward(text, 1);
+    }
+    let both = forward(Tensor::cat(vec![text.clone(), text.zeros_like()], 0), 2);
+    let [_, n, c] = both.dims();
+    let cond = both.clone().slice([0..b, 0..n, 0..c]);
+    let uncond = both.slice([b..2 * b, 0..n, 0..c]);
+    uncond.clone() + (cond - uncond) * scale
+}

@@ -7,7 +7,7 @@ use burn::nn::{Dropout, DropoutConfig, Linear};
 use burn::prelude::*;
 use burn::tensor::Distribution;
 
-use crate::nn::{linear, sinusoidal_positions, trunk, OutputHead};
+use crate::nn::{guided, linear, sinusoidal_positions, trunk, OutputHead};
 use crate::ResidualTransformerConfig;
 
 #[derive(Module, Debug)]
@@ -111,19 +111,9 @@ impl ResidualTransformer {
     /// Classifier-free guidance for one layer `q` for the whole batch, both passes batched.
     pub fn forward_guided(&self, history: Tensor<3>, q: usize, text: Tensor<2>, padding: Tensor<2, Bool>, scale: f64) -> Tensor<3> {
         let b = history.dims()[0];
-        if scale == 1.0 {
-            return self.forward(history, &vec![q; b], text, padding);
-        }
-        let both = self.forward(
-            Tensor::cat(vec![history.clone(), history], 0),
-            &vec![q; 2 * b],
-            Tensor::cat(vec![text.clone(), text.zeros_like()], 0),
-            Tensor::cat(vec![padding.clone(), padding], 0),
-        );
-        let [_, n, c] = both.dims();
-        let cond = both.clone().slice([0..b, 0..n, 0..c]);
-        let uncond = both.slice([b..2 * b, 0..n, 0..c]);
-        uncond.clone() + (cond - uncond) * scale
+        guided(text, scale, |text, times| {
+            self.forward(Tensor::cat(vec![history.clone(); times], 0), &vec![q; b * times], text, Tensor::cat(vec![padding.clone(); times], 0))
+        })
     }
 }
 

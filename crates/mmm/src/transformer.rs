@@ -4,7 +4,7 @@ use burn::nn::transformer::{TransformerEncoder, TransformerEncoderInput};
 use burn::nn::{Dropout, DropoutConfig, Embedding, EmbeddingConfig, Initializer, Linear};
 use burn::prelude::*;
 
-use crate::nn::{linear, sinusoidal_positions, trunk, OutputHead};
+use crate::nn::{guided, linear, sinusoidal_positions, trunk, OutputHead};
 use crate::MaskTransformerConfig;
 
 #[derive(Module, Debug)]
@@ -112,19 +112,9 @@ impl MaskTransformer {
 
     /// Classifier-free guidance: `l_u + s (l_c - l_u)`, both passes in one batch.
     pub fn forward_guided(&self, embeddings: Tensor<3>, text: Tensor<2>, padding: Tensor<2, Bool>, scale: f64) -> Tensor<3> {
-        let b = embeddings.dims()[0];
-        if scale == 1.0 {
-            return self.forward_embeddings(embeddings, text, padding);
-        }
-        let both = self.forward_embeddings(
-            Tensor::cat(vec![embeddings.clone(), embeddings], 0),
-            Tensor::cat(vec![text.clone(), text.zeros_like()], 0),
-            Tensor::cat(vec![padding.clone(), padding], 0),
-        );
-        let [_, n, c] = both.dims();
-        let cond = both.clone().slice([0..b, 0..n, 0..c]);
-        let uncond = both.slice([b..2 * b, 0..n, 0..c]);
-        uncond.clone() + (cond - uncond) * scale
+        guided(text, scale, |text, times| {
+            self.forward_embeddings(Tensor::cat(vec![embeddings.clone(); times], 0), text, Tensor::cat(vec![padding.clone(); times], 0))
+        })
     }
 }
 
