@@ -46,8 +46,9 @@ const CATEGORIES: [Expectation; 4] = [
 ];
 
 /// Up to `per_category` clips of each checked kind from `split` (original clips, not mirrored
-/// copies), spread over the split, each with its first caption, its length rounded to whole
-/// tokens within 40..196 frames.
+/// copies), spread over the split. The k-th clip of a kind is prompted with its k-th caption
+/// (cycling), so every caption template of the split is used, the test split's held-out
+/// wordings included. Lengths are the clips', rounded to whole tokens within 40..196 frames.
 pub fn select(dataset: &Dataset, split: Split, per_category: usize) -> Result<Vec<Case>> {
     let ids = dataset.ids(split)?;
     let mut cases = Vec::new();
@@ -64,7 +65,7 @@ pub fn select(dataset: &Dataset, split: Split, per_category: usize) -> Result<Ve
         for k in 0..per_category.min(matching.len()) {
             let id = matching[(k as f64 * step) as usize];
             let captions = dataset.captions(id)?;
-            let Some(caption) = captions.first() else { continue };
+            let Some(caption) = captions.get(k % captions.len().max(1)) else { continue };
             let frames = dataset.features(id)?.len();
             cases.push(Case { clip: id.clone(), caption: caption.text.clone(), frames: (frames / 4 * 4).clamp(40, 196), expectation: category });
         }
