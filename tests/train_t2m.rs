@@ -76,9 +76,19 @@ fn transformers_learn_and_generation_is_deterministic() {
     assert!(o.status.success(), "{}", stderr(&o));
     let l = losses(&model.join("full"));
     assert!(mean(&l[50..]) < 0.9 * mean(&l[..10]), "residual transformer loss did not fall: {:.3} -> {:.3}", mean(&l[..10]), mean(&l[50..]));
-    // The residual run's folder holds the tokenizer and the residual model; add the masked one.
-    maskcontrol_train::model_dir::copy_component(&model.join("mmm-run"), &model.join("full"), "mmm").unwrap();
-    let full = model.join("full");
+    // Pack the three runs into one model folder: each component and its training record come
+    // from the run that trained it, though the later runs hold copies of the tokenizer.
+    let full = model.join("packed");
+    let o = maskcontrol(&["model", "pack", "--from", path_str(&vq), "--from", path_str(&model.join("mmm-run")), "--from", path_str(&model.join("full")), "--out", path_str(&full)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let record = |name: &str| std::fs::read_to_string(full.join("training").join(format!("{name}.toml"))).unwrap();
+    assert!(record("vq").contains("window = 32"), "{}", record("vq"));
+    for (name, run) in [("mmm", "mmm-run"), ("residual", "full")] {
+        let out = format!("out = \"{}\"", model.join(run).display());
+        assert!(record(name).contains(&out), "{name}: {}", record(name));
+    }
+    let manifest = std::fs::read_to_string(full.join("manifest.json")).unwrap();
+    assert!(!manifest.contains("\"trained\""), "{manifest}");
 
     let encoder = text_encoder();
     let generate = |out: &Path, extra: &[&str]| {

@@ -8,7 +8,9 @@ use maskcontrol_train::model_dir::{pack, ModelDir};
 pub enum Model {
     /// Gather trained components (vq, mmm, residual) from run folders into one model folder.
     Pack {
-        /// Run or model folders, later ones winning for a component they share.
+        /// Run or model folders. Each component comes from the (last) folder whose run trained
+        /// it, with that run's config and log summary (`training/<component>.*`); a component
+        /// no given run trained is copied from the last folder holding it.
         #[arg(long = "from", required = true)]
         from: Vec<PathBuf>,
         #[arg(long)]

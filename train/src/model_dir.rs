@@ -44,6 +44,10 @@ pub struct Manifest {
     /// The sentence encoder whose embeddings the transformers were trained on.
     #[serde(default)]
     pub text_encoder: Option<TextEncoderInfo>,
+    /// The component this folder's training run trained (the others were copied in), so that
+    /// `pack` files the run's config and log under the right name. None in packed folders.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trained: Option<String>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -110,6 +114,15 @@ impl ModelDir {
         self.manifest.components.contains_key(name)
     }
 
+    /// Whether this folder's own training run made `name` (folders written before `trained` was
+    /// recorded count when `name` is their only component).
+    fn trained_here(&self, name: &str) -> bool {
+        match &self.manifest.trained {
+            Some(t) => t == name,
+            None => self.manifest.components.len() == 1 && self.has(name),
+        }
+    }
+
     pub fn load_mmm(&self, device: &Device) -> Result<MaskTransformer> {
         let config: MaskTransformerConfig = self.config("mmm")?;
         load_weights(assign_path_ids(config.init(device)), &self.root.join(&self.component("mmm")?.weights))
@@ -130,6 +143,7 @@ fn write_manifest(root: &Path, manifest: &Manifest) -> Result<()> {
 }
 
 /// Copy one component (config, weights, statistics) from one model folder into another.
+/// Copy one component (config, weights, statistics) from one model folder into another.
 pub fn copy_component(from: &Path, to: &Path, name: &str) -> Result<()> {
     let source = ModelDir::open(from)?;
     let component = source.component(name)?.clone();
@@ -139,7 +153,7 @@ pub fn copy_component(from: &Path, to: &Path, name: &str) -> Result<()> {
         let tmp = maskcontrol_data::fsutil::temporary_sibling(&b);
         std::fs::copy(&a, &tmp).and_then(|_| std::fs::rename(&tmp, &b)).map_err(|e| model_error(&a, format!("cannot copy to {}: {e}", b.display())))?;
     }
-    let mut manifest = read_manifest(to).unwrap_or(Manifest { components: BTreeMap::new(), ..source.manifest.clone() });
+    let mut manifest = read_manifest(to).unwrap_or(Manifest { components: BTreeMap::new(), trained: None, ..source.manifest.clone() });
     manifest.components.insert(name.to_string(), component);
     write_manifest(to, &manifest)
 }
@@ -172,8 +186,10 @@ pub fn write_component<C: Serialize, M: burn::store::ModuleSnapshot>(
         dataset: None,
         license: None,
         text_encoder: None,
+        trained: None,
     });
     manifest.components.insert(name.to_string(), component);
+    manifest.trained = Some(name.to_string());
     if let Some(d) = dataset {
         manifest.dataset = Some(d.to_string());
         if d.contains("bandai") {
@@ -185,8 +201,9 @@ pub fn write_component<C: Serialize, M: burn::store::ModuleSnapshot>(
 }
 
 /// Gather components from training runs into one model folder: for each of `vq`, `mmm`,
-/// `residual`, the last run in `runs` that has it. Each run's training config and the last
-/// lines of its metrics log go along (`training/<component>.toml`, `training/<component>.jsonl`),
+/// `residual`, the last run in `runs` that trained it (or, failing that, the last that holds it:
+/// runs copy the tokenizer in). The training run's config and the last lines of its metrics
+/// log go along (`training/<component>.toml`, `training/<component>.jsonl`),
 /// so the folder documents how it was made. Returns the components packed.
 pub fn pack(runs: &[PathBuf], out: &Path) -> Result<Vec<String>> {
     let mut packed = Vec::new();
@@ -194,25 +211,18 @@ pub fn pack(runs: &[PathBuf], out: &Path) -> Result<Vec<String>> {
     let _ = std::fs::remove_dir_all(&staging);
     std::fs::create_dir_all(staging.join("training")).map_err(|e| model_error(&staging, format!("cannot create: {e}")))?;
     for name in ["vq", "mmm", "residual"] {
-        let Some(run) = runs.iter().rev().find(|r| ModelDir::open(r).is_ok_and(|d| d.has(name))) else { continue };
+        let holders: Vec<(&PathBuf, ModelDir)> =
+            runs.iter().filter_map(|r| ModelDir::open(r).ok().map(|d| (r, d))).filter(|(_, d)| d.has(name)).collect();
+        let trainer = holders.iter().rev().find(|(_, d)| d.trained_here(name));
+        let Some((run, source)) = trainer.or(holders.last()) else { continue };
         copy_component(run, &staging, name)?;
-        let source = ModelDir::open(run)?;
         let mut manifest = read_manifest(&staging)?;
         manifest.dataset = manifest.dataset.or(source.manifest.dataset.clone());
         manifest.license = manifest.license.or(source.manifest.license.clone());
         manifest.text_encoder = manifest.text_encoder.or(source.manifest.text_encoder.clone());
         write_manifest(&staging, &manifest)?;
-        if let Ok(config) = std::fs::read_to_string(run.join("train.toml")) {
-            write_text_atomic(&staging.join("training").join(format!("{name}.toml")), &config)?;
-        }
-        if let Ok(log) = std::fs::read_to_string(run.join("metrics.jsonl")) {
-            // The last training line and every validation line.
-            let lines: Vec<&str> = log.lines().collect();
-            let mut kept: Vec<&str> = lines.iter().copied().filter(|l| l.contains("\"validation\"")).collect();
-            if let Some(last) = lines.iter().rev().find(|l| !l.contains("\"validation\"")) {
-                kept.push(last);
-            }
-            write_text_atomic(&staging.join("training").join(format!("{name}.jsonl")), &(kept.join("\n") + "\n"))?;
+        if trainer.is_some() {
+            write_training_record(run, &staging, name)?;
         }
         if run.join("NOTICE.md").is_file() {
             write_text_atomic(&staging.join("NOTICE.md"), &read_text(&run.join("NOTICE.md"))?)?;
@@ -230,4 +240,21 @@ pub fn pack(runs: &[PathBuf], out: &Path) -> Result<Vec<String>> {
     std::fs::rename(&staging, out).map_err(|e| model_error(out, format!("cannot write: {e}")))?;
     let _ = std::fs::remove_dir_all(&old);
     Ok(packed)
+}
+
+/// A run's config and the summary of its metrics log, filed under the component it trained.
+fn write_training_record(run: &Path, staging: &Path, name: &str) -> Result<()> {
+    if let Ok(config) = std::fs::read_to_string(run.join("train.toml")) {
+        write_text_atomic(&staging.join("training").join(format!("{name}.toml")), &config)?;
+    }
+    if let Ok(log) = std::fs::read_to_string(run.join("metrics.jsonl")) {
+        // The last training line and every validation line.
+        let lines: Vec<&str> = log.lines().collect();
+        let mut kept: Vec<&str> = lines.iter().copied().filter(|l| l.contains("\"validation\"")).collect();
+        if let Some(last) = lines.iter().rev().find(|l| !l.contains("\"validation\"")) {
+            kept.push(last);
+        }
+        write_text_atomic(&staging.join("training").join(format!("{name}.jsonl")), &(kept.join("\n") + "\n"))?;
+    }
+    Ok(())
 }
