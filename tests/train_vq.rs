@@ -139,3 +139,93 @@ fn mismatched_and_truncated_checkpoints_are_refused() {
     assert_clean_failure(&reconstruct(&dataset), "not a model folder");
     assert!(!out.exists());
 }
+
+fn train_mpjpe(run: &Path, dataset: &Path) -> f64 {
+    let o = maskcontrol(&["vq", "eval", "--model", path_str(run), "--data", path_str(dataset), "--split", "train"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    let value = out.split("MPJPE ").nth(1).and_then(|s| s.split(' ').next()).and_then(|s| s.parse().ok());
+    value.unwrap_or_else(|| panic!("no MPJPE in {out}"))
+}
+
+/// Code ids of a real clip through the tokenizer in `run`.
+fn clip_codes(run: &Path, dataset: &Path) -> Vec<i64> {
+    let device = Device::flex();
+    let dir = ModelDir::open(run).unwrap();
+    let vq = dir.load_vq(&device).unwrap();
+    let features = maskcontrol_data::humanml3d::Dataset::open(dataset).unwrap().features("dataset-2_walk_normal_001").unwrap();
+    let frames = features.len() / 4 * 4;
+    let flat = dir.normalizer().unwrap().normalize(&features).to_flat();
+    let x = burn::tensor::Tensor::<3>::from_data(burn::tensor::TensorData::new(flat[..frames * 263].to_vec(), [1, frames, 263]), &device);
+    vq.encode(x).into_data().convert::<i64>().try_into_vec::<i64>().unwrap()
+}
+
+#[test]
+fn decoder_finetune_keeps_the_codes_and_lowers_the_error() {
+    let root = tempfile::tempdir().unwrap();
+    let dataset = prepared_dataset(root.path());
+    let config = tiny_config(root.path(), &dataset, "base", 40);
+    let o = maskcontrol(&["train", "vq", "--config", path_str(&config), "--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let base = root.path().join("base");
+
+    let stage_two = |model_section: &str| {
+        format!(
+            r#"{model_section}
+[data]
+dataset = "{}"
+window = 64
+batch_size = 16
+val_motions = 4
+
+[optim]
+lr = 1e-3
+
+[loss]
+position_weight = 1.0
+
+[finetune]
+from = "{}"
+decoder_only = true
+
+[run]
+iterations = 40
+seed = 5
+out = "{}"
+checkpoint_every = 20
+validate_every = 1000
+log_every = 1
+"#,
+            dataset.display(),
+            base.display(),
+            root.path().join("tuned").display()
+        )
+    };
+    // The model comes from the starting tokenizer: a [model] section is refused.
+    let bad = root.path().join("bad.toml");
+    std::fs::write(&bad, stage_two("[model]\npreset = \"tiny\"\n")).unwrap();
+    assert_clean_failure(&maskcontrol(&["train", "vq", "--config", path_str(&bad), "--quiet"]), "remove [model]");
+
+    let config = root.path().join("tuned.toml");
+    std::fs::write(&config, stage_two("")).unwrap();
+    let o = maskcontrol(&["train", "vq", "--config", path_str(&config), "--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let tuned = root.path().join("tuned");
+
+    // Encoder and codebooks untouched, so the code ids are the same; the decoder changed.
+    assert_eq!(clip_codes(&tuned, &dataset), clip_codes(&base, &dataset));
+    let (w_base, w_tuned) = (weights(&base), weights(&tuned));
+    let layers = w_base.len() - 1;
+    assert_eq!(w_base[..layers], w_tuned[..layers], "codebooks changed");
+    assert_ne!(w_base[layers], w_tuned[layers], "the decoder did not change");
+    let (before, after) = (train_mpjpe(&base, &dataset), train_mpjpe(&tuned, &dataset));
+    assert!(after < before, "fine-tuning the decoder did not lower the train MPJPE: {before:.1} -> {after:.1} mm");
+
+    // A packed model keeps the records of both stages.
+    let packed = root.path().join("packed");
+    let o = maskcontrol(&["model", "pack", "--from", path_str(&base), "--from", path_str(&tuned), "--out", path_str(&packed)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::read_to_string(packed.join("training/vq.toml")).unwrap().contains("decoder_only = true"));
+    assert!(std::fs::read_to_string(packed.join("training/vq.base.toml")).unwrap().contains("preset = \"tiny\""));
+    assert!(packed.join("training/vq.base.jsonl").is_file());
+}

@@ -47,6 +47,11 @@ pub struct BvhArgs {
     /// Replace the output folder if it exists.
     #[arg(long)]
     overwrite: bool,
+    /// Divide the std of the root channels (0..4) and foot contacts (259..263) in Std.npy by
+    /// this, so they weigh more in the tokenizer's loss. 25 is what MoMask trains with (and what
+    /// MaskControl's moment.npy holds); 1 gives HumanML3D's plain statistics.
+    #[arg(long, default_value_t = maskcontrol_motion::MOMASK_FEAT_BIAS)]
+    feat_bias: f64,
 }
 
 pub fn run(cmd: Prepare) -> Result<()> {
@@ -67,6 +72,7 @@ pub fn run(cmd: Prepare) -> Result<()> {
     options.window_stride = a.window_stride;
     options.skip_invalid = a.skip_invalid;
     options.overwrite = a.overwrite;
+    options.feat_bias = a.feat_bias;
     if a.exact_facing {
         options.process.facing = Facing::Exact;
     }

@@ -56,11 +56,18 @@ pub struct WindowSampler {
 }
 
 impl WindowSampler {
+    /// Windows of `window` frames over the motions of `set`.
     pub fn new(set: &MotionSet, window: usize) -> Result<Self> {
+        Self::from_lengths((0..set.len()).map(|i| set.frames(i)), window)
+    }
+
+    /// Windows of `window` steps over sequences of the given lengths (frames, or tokens).
+    pub fn from_lengths(lengths: impl IntoIterator<Item = usize>, window: usize) -> Result<Self> {
         let mut total = 0u64;
-        let cumulative = (0..set.len())
-            .map(|i| {
-                total += (set.frames(i) + 1).saturating_sub(window) as u64;
+        let cumulative = lengths
+            .into_iter()
+            .map(|len| {
+                total += (len + 1).saturating_sub(window) as u64;
                 total
             })
             .collect();
@@ -74,13 +81,18 @@ impl WindowSampler {
         *self.cumulative.last().unwrap_or(&0)
     }
 
+    /// A random window: (sequence index, first step).
+    pub fn pick(&self, rng: &mut ChaCha8Rng) -> (usize, usize) {
+        let r = rng.random_range(0..self.windows());
+        let motion = self.cumulative.partition_point(|c| *c <= r);
+        (motion, (r - if motion == 0 { 0 } else { self.cumulative[motion - 1] }) as usize)
+    }
+
     /// `batch` windows, flat `[batch, window, 263]`.
     pub fn batch(&self, set: &MotionSet, rng: &mut ChaCha8Rng, batch: usize) -> Vec<f32> {
         let mut out = Vec::with_capacity(batch * self.window * FEATURE_DIM);
         for _ in 0..batch {
-            let r = rng.random_range(0..self.windows());
-            let motion = self.cumulative.partition_point(|c| *c <= r);
-            let start = (r - if motion == 0 { 0 } else { self.cumulative[motion - 1] }) as usize;
+            let (motion, start) = self.pick(rng);
             out.extend_from_slice(&set.motions[motion][start * FEATURE_DIM..(start + self.window) * FEATURE_DIM]);
         }
         out

@@ -243,7 +243,21 @@ pub fn pack(runs: &[PathBuf], out: &Path) -> Result<Vec<String>> {
 }
 
 /// A run's config and the summary of its metrics log, filed under the component it trained.
+/// A run that fine-tuned another (`[finetune] from`) brings that run's record too, as
+/// `training/<component>.base.toml` and `.jsonl`.
 fn write_training_record(run: &Path, staging: &Path, name: &str) -> Result<()> {
+    write_record(run, staging, name)?;
+    let base = std::fs::read_to_string(run.join("train.toml"))
+        .ok()
+        .and_then(|t| t.parse::<toml::Table>().ok())
+        .and_then(|t| t.get("finetune")?.get("from")?.as_str().map(PathBuf::from));
+    match base {
+        Some(base) if base.join("train.toml").is_file() => write_record(&base, staging, &format!("{name}.base")),
+        _ => Ok(()),
+    }
+}
+
+fn write_record(run: &Path, staging: &Path, name: &str) -> Result<()> {
     if let Ok(config) = std::fs::read_to_string(run.join("train.toml")) {
         write_text_atomic(&staging.join("training").join(format!("{name}.toml")), &config)?;
     }

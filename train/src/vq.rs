@@ -16,7 +16,7 @@ use crate::config::{self, DataSection, OptimSection, RunSection};
 use crate::harness::{self, RunOptions, Step, Task, TrainSummary};
 use crate::data::{MotionSet, WindowSampler};
 use crate::metrics::{mpjpe_mm, root_aligned_mpjpe_mm, CodebookUsage};
-use crate::model_dir::write_component;
+use crate::model_dir::{write_component, ModelDir};
 use crate::rng::{generator, Stream};
 use crate::{Result, TrainError};
 
@@ -63,7 +63,25 @@ pub struct VqTrainConfig {
     pub optim: OptimSection,
     #[serde(default)]
     pub loss: VqLoss,
+    #[serde(default)]
+    pub finetune: Option<Finetune>,
     pub run: RunSection,
+}
+
+/// A second training stage that starts from a trained tokenizer (its weights and codebooks;
+/// the optimiser and schedule start afresh) with this config's data, loss and schedule.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Finetune {
+    /// The tokenizer to start from: a run or model folder with a `vq` component.
+    pub from: std::path::PathBuf,
+    /// `true`: train the decoder only. The encoder and the codebooks stay as they are, so every
+    /// motion keeps its code ids and a transformer trained on them stays valid; the decoder
+    /// learns to decode the codes inference produces (argmin, from the whole motion) rather
+    /// than stage one's Gumbel-sampled ones, on windows cut at token boundaries.
+    /// `false`: train everything as stage one does (code ids change).
+    #[serde(default)]
+    pub decoder_only: bool,
 }
 
 impl VqTrainConfig {
@@ -75,12 +93,19 @@ impl VqTrainConfig {
         if c.data.batch_size == 0 || c.run.iterations == 0 {
             return Err(TrainError::Config(format!("{origin}: batch_size and iterations must be positive")));
         }
+        if c.finetune.is_some() && !c.model.is_empty() {
+            return Err(TrainError::Config(format!("{origin}: a [finetune] run takes its model from the tokenizer it starts from; remove [model]")));
+        }
         c.model_config().map_err(|e| TrainError::Config(format!("{origin}: {e}")))?;
         Ok(c)
     }
 
+    /// The model config: `[model]`, or for a fine-tune the starting tokenizer's.
     pub fn model_config(&self) -> Result<RvqVaeConfig> {
-        config::model_from_section(&self.model, &PRESETS())
+        match &self.finetune {
+            Some(f) => ModelDir::open(&f.from)?.vq_config(),
+            None => config::model_from_section(&self.model, &PRESETS()),
+        }
     }
 }
 
@@ -93,6 +118,11 @@ pub struct VqEvaluation {
     /// The same with the pelvis of both motions at the origin on every frame (MoMask's
     /// definition): the pose error without the trajectory drift.
     pub root_aligned_mpjpe_mm: f64,
+    /// Global MPJPE with the reconstruction's root channels (0..4: angular and linear
+    /// velocity, height) replaced by the input's: how much of the error is trajectory.
+    pub true_root_mpjpe_mm: f64,
+    /// The same with only the root's angular velocity (channel 0) replaced: the heading drift.
+    pub true_heading_mpjpe_mm: f64,
     pub usage: Vec<CodebookUsage>,
     /// Fraction of codes per layer whose EMA count is below the reset threshold (the ones the
     /// next training step would reset).
@@ -135,6 +165,7 @@ pub fn evaluate(model: &RvqVae, set: &MotionSet, normalizer: &Normalizer, reset_
     let codes = model.codebook(0).dims()[0];
     let mut counts = vec![vec![0u64; codes]; layers];
     let (mut error_sum, mut aligned_sum, mut frames_sum) = (0.0, 0.0, 0usize);
+    let (mut true_root_sum, mut true_heading_sum) = (0.0, 0.0);
     for motion in &set.motions {
         let frames = motion.len() / FEATURE_DIM / 4 * 4;
         if frames == 0 {
@@ -149,14 +180,24 @@ pub fn evaluate(model: &RvqVae, set: &MotionSet, normalizer: &Normalizer, reset_
             }
         }
         let y = floats(model.decode_ids(ids).into_data())?;
-        let to_joints = |v: &[f32]| -> Result<_> {
+        let to_features = |v: &[f32]| -> Result<Features> {
             let f = Features::from_flat(v).map_err(|e| TrainError::Checkpoint(e.to_string()))?;
-            Ok(recover_from_ric(&normalizer.denormalize(&f)))
+            Ok(normalizer.denormalize(&f))
         };
-        let pred = to_joints(&y)?;
-        let target = to_joints(&motion[..frames * FEATURE_DIM])?;
+        let (pred_features, target_features) = (to_features(&y)?, to_features(&motion[..frames * FEATURE_DIM])?);
+        let pred = recover_from_ric(&pred_features);
+        let target = recover_from_ric(&target_features);
         error_sum += mpjpe_mm(&pred, &target) * frames as f64;
         aligned_sum += root_aligned_mpjpe_mm(&pred, &target) * frames as f64;
+        let with_true = |channels: usize| {
+            let mut f = pred_features.clone();
+            for (p, t) in f.frames.iter_mut().zip(&target_features.frames) {
+                p[..channels].copy_from_slice(&t[..channels]);
+            }
+            mpjpe_mm(&recover_from_ric(&f), &target) * frames as f64
+        };
+        true_root_sum += with_true(4);
+        true_heading_sum += with_true(1);
         frames_sum += frames;
     }
     let dead = (0..layers).map(|l| dead_code_fraction(&model, l, reset_threshold)).collect();
@@ -164,6 +205,8 @@ pub fn evaluate(model: &RvqVae, set: &MotionSet, normalizer: &Normalizer, reset_
         motions: set.len(),
         mpjpe_mm: error_sum / frames_sum.max(1) as f64,
         root_aligned_mpjpe_mm: aligned_sum / frames_sum.max(1) as f64,
+        true_root_mpjpe_mm: true_root_sum / frames_sum.max(1) as f64,
+        true_heading_mpjpe_mm: true_heading_sum / frames_sum.max(1) as f64,
         usage: counts.iter().map(|c| CodebookUsage::from_counts(c)).collect(),
         dead,
     })
@@ -198,6 +241,23 @@ pub struct VqTask {
     val_set: MotionSet,
     normalizer: Normalizer,
     norm_tensors: NormalizerTensors,
+    /// For a decoder fine-tune: the inference codes of each training motion, and the windows
+    /// over them (in tokens).
+    codes: Option<(Vec<Vec<i64>>, WindowSampler)>,
+}
+
+/// The argmin code ids of each motion of `set`, flat `tokens x layers` (the motion cropped to
+/// whole tokens).
+fn inference_codes(model: &RvqVae, set: &MotionSet, device: &Device) -> Result<Vec<Vec<i64>>> {
+    let model = model.valid();
+    let down = model.downsampling();
+    set.motions
+        .iter()
+        .map(|motion| {
+            let frames = motion.len() / FEATURE_DIM / down * down;
+            ints(model.encode(batch_tensor(motion[..frames * FEATURE_DIM].to_vec(), 1, frames, device)).into_data())
+        })
+        .collect()
 }
 
 impl VqTask {
@@ -207,9 +267,28 @@ impl VqTask {
         let train_set = MotionSet::load(&dataset, Split::Train, &normalizer, config.data.window, 0)?;
         let sampler = WindowSampler::new(&train_set, config.data.window)?;
         let val_set = MotionSet::load(&dataset, Split::Val, &normalizer, 4, config.data.val_motions)?;
+        let model_config = config.model_config()?;
+        let codes = match &config.finetune {
+            Some(f) if f.decoder_only => {
+                let dir = ModelDir::open(&f.from)?;
+                if dir.normalizer()? != normalizer {
+                    return Err(TrainError::Config(format!(
+                        "{}: the tokenizer was trained with other normalisation statistics than {}",
+                        f.from.display(),
+                        config.data.dataset.display()
+                    )));
+                }
+                let down = model_config.downsampling();
+                let ids = inference_codes(&dir.load_vq(device)?, &train_set, &device.clone().inner())?;
+                let sampler = WindowSampler::from_lengths(ids.iter().map(|m| m.len() / model_config.num_quantizers), config.data.window / down)?;
+                Some((ids, sampler))
+            }
+            _ => None,
+        };
         Ok(Self {
             config: config.clone(),
-            model_config: config.model_config()?,
+            model_config,
+            codes,
             norm_tensors: NormalizerTensors::new(&normalizer, device),
             train_set,
             sampler,
@@ -225,11 +304,47 @@ impl VqTask {
     }
 }
 
+impl VqTask {
+    /// One decoder fine-tuning step: fixed inference codes in, features out; no codebook update.
+    fn decoder_step(&self, model: &RvqVae, codes: &[Vec<i64>], sampler: &WindowSampler, iteration: u64, seed: u64, device: &Device) -> Step<RvqVae> {
+        let (layers, down) = (self.model_config.num_quantizers, self.model_config.downsampling());
+        let (batch, window) = (self.config.data.batch_size, self.config.data.window);
+        let tokens = window / down;
+        let mut data_rng = generator(self.config.run.seed, iteration, Stream::Data);
+        let mut model_rng = generator(seed, iteration, Stream::Model);
+        let (mut ids, mut features) = (Vec::with_capacity(batch * tokens * layers), Vec::with_capacity(batch * window * FEATURE_DIM));
+        for _ in 0..batch {
+            let (motion, start) = sampler.pick(&mut data_rng);
+            // Quantizer dropout as in stage one, so the decoder still reads partial stacks.
+            let active = if model_rng.random::<f64>() < self.model_config.quantize_dropout_prob { model_rng.random_range(0..layers) + 1 } else { layers };
+            for token in codes[motion][start * layers..(start + tokens) * layers].chunks(layers) {
+                ids.extend(token.iter().enumerate().map(|(l, id)| if l < active { *id } else { -1 }));
+            }
+            let frame = start * down;
+            features.extend_from_slice(&self.train_set.motions[motion][frame * FEATURE_DIM..(frame + window) * FEATURE_DIM]);
+        }
+        let ids = Tensor::<3, Int>::from_data(TensorData::new(ids, [batch, tokens, layers]), device);
+        let target = batch_tensor(features, batch, window, device);
+        let reconstruction = model.decode_latent(model.ids_to_latent(ids).detach());
+        let loss_config = &self.config.loss;
+        let extra = extra_losses(&reconstruction, &target, loss_config, &self.norm_tensors);
+        let no_commit = Tensor::<1>::zeros([1], device);
+        let mut loss = reconstruction_loss(reconstruction, target, no_commit, loss_config.ric_weight, 0.0);
+        if let Some(extra) = extra {
+            loss.total = loss.total + extra;
+        }
+        Step { loss: loss.total, logs: vec![("reconstruction", loss.reconstruction.detach()), ("ric", loss.ric.detach())], after: None }
+    }
+}
+
 impl Task for VqTask {
     type Model = RvqVae;
 
     fn init(&self, device: &Device) -> Result<RvqVae> {
-        Ok(self.model_config.init(device))
+        match &self.config.finetune {
+            Some(f) => ModelDir::open(&f.from)?.load_vq(device),
+            None => Ok(self.model_config.init(device)),
+        }
     }
 
     fn before_step(&self, model: RvqVae, iteration: u64, device: &Device) -> Result<RvqVae> {
@@ -238,6 +353,9 @@ impl Task for VqTask {
     }
 
     fn step(&self, model: &RvqVae, iteration: u64, seed: u64, device: &Device) -> Result<Step<RvqVae>> {
+        if let Some((codes, sampler)) = &self.codes {
+            return Ok(self.decoder_step(model, codes, sampler, iteration, seed, device));
+        }
         let batch = self.batch(iteration, device);
         let layers = self.model_config.num_quantizers;
         let mut rng = generator(seed, iteration, Stream::Model);

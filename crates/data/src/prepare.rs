@@ -37,6 +37,9 @@ pub struct PrepareOptions {
     pub skip_invalid: bool,
     /// Replace an existing output folder.
     pub overwrite: bool,
+    /// Divide the root and foot-contact stds of `Std.npy` by this (see
+    /// `FeatureMoments::normalizer_with_bias`); MoMask's tokenizer trains with 25.
+    pub feat_bias: f64,
 }
 
 impl PrepareOptions {
@@ -49,6 +52,7 @@ impl PrepareOptions {
             process: ProcessOptions::default(),
             skip_invalid: false,
             overwrite: false,
+            feat_bias: maskcontrol_motion::MOMASK_FEAT_BIAS,
         }
     }
 }
@@ -227,7 +231,7 @@ fn build(clips: &[ClipSource], dir: &Path, options: &PrepareOptions, progress: &
     let mut train_val: Vec<String> = ids[0].iter().chain(&ids[1]).cloned().collect();
     train_val.sort();
     write_text_atomic(&dir.join("train_val.txt"), &train_val.iter().map(|i| format!("{i}\n")).collect::<String>())?;
-    let normalizer = moments.normalizer().map_err(|e| DataError::Invalid(format!("train statistics: {e}")))?;
+    let normalizer = moments.normalizer_with_bias(options.feat_bias).map_err(|e| DataError::Invalid(format!("train statistics: {e}")))?;
     write_normalizer(dir, &normalizer)?;
     Ok(report)
 }
@@ -344,6 +348,7 @@ fn finish(input: &Path, dir: &Path, options: &PrepareOptions, report: &PrepareRe
         "window_stride": options.window_stride,
         "facing": format!("{:?}", options.process.facing),
         "foot_contact_threshold": options.process.foot_contact_threshold,
+        "feat_bias": options.feat_bias,
         "report": report,
     });
     write_text_atomic(&dir.join("prepare.json"), &serde_json::to_string_pretty(&summary).expect("json"))

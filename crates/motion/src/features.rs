@@ -217,6 +217,10 @@ impl Normalizer {
     }
 }
 
+/// The factor MoMask's tokenizer training divides the root and foot-contact stds by
+/// (reference §1.4: 5, applied twice in place).
+pub const MOMASK_FEAT_BIAS: f64 = 25.0;
+
 /// Running sums for dataset statistics, mergeable across threads.
 #[derive(Clone, Debug)]
 pub struct FeatureMoments {
@@ -258,6 +262,19 @@ impl FeatureMoments {
     /// The per-dimension mean, and a std averaged within each feature group (so that, e.g.,
     /// every ric coordinate has the same scale), as HumanML3D's `cal_mean_variance` computes.
     pub fn normalizer(&self) -> Result<Normalizer, MotionError> {
+        self.normalizer_with_bias(1.0)
+    }
+
+    /// [`Self::normalizer`] with the std of the root channels (0..4) and the foot contacts
+    /// divided by `feat_bias`, so that they weigh `feat_bias` times more in a loss on
+    /// normalised features. MoMask trains its tokenizer with [`MOMASK_FEAT_BIAS`] (its
+    /// `MotionDataset` divides those stds by 5, twice), which is what MaskControl's
+    /// `moment.npy` holds: it keeps the root trajectory, whose small errors integrate into
+    /// drift, accurate.
+    pub fn normalizer_with_bias(&self, feat_bias: f64) -> Result<Normalizer, MotionError> {
+        if !(feat_bias.is_finite() && feat_bias > 0.0) {
+            return Err(MotionError::Shape(format!("feat_bias must be positive, got {feat_bias}")));
+        }
         let n = self.frames as f64;
         if self.frames == 0 {
             return Err(MotionError::Shape("no frames to compute statistics from".into()));
@@ -269,6 +286,8 @@ impl FeatureMoments {
             let group = range.clone().map(|i| var[i].sqrt()).sum::<f64>() / range.len() as f64;
             // A constant group (e.g. no contacts at all) would divide by zero later.
             let group = if group > 1e-8 { group } else { 1.0 };
+            let biased = range.end <= RIC.start || range.start >= FOOT_CONTACTS.start;
+            let group = if biased { group / feat_bias } else { group };
             for i in range {
                 std[i] = group as f32;
             }
@@ -313,6 +332,21 @@ mod tests {
         let back = n.denormalize(&n.normalize(&f));
         assert!((back.frames[0][100] - 1.0).abs() < 1e-6);
         assert!(Normalizer::new(mean, vec![0.0; FEATURE_DIM]).is_err());
+    }
+
+    #[test]
+    fn feat_bias_scales_only_root_and_contact_stds() {
+        let mut moments = FeatureMoments::default();
+        let frames = (0..10).map(|t| std::array::from_fn(|i| ((t * (i + 1)) % 7) as f64)).collect();
+        moments.add(&Features { frames });
+        let plain = moments.normalizer().unwrap();
+        let biased = moments.normalizer_with_bias(MOMASK_FEAT_BIAS).unwrap();
+        for i in 0..FEATURE_DIM {
+            let expected = if i < RIC.start || i >= FOOT_CONTACTS.start { plain.std[i] / 25.0 } else { plain.std[i] };
+            assert!((biased.std[i] - expected).abs() <= 1e-6 * expected, "channel {i}: {} vs {expected}", biased.std[i]);
+            assert_eq!(biased.mean[i], plain.mean[i]);
+        }
+        assert!(moments.normalizer_with_bias(0.0).is_err());
     }
 
     #[test]

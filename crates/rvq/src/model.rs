@@ -52,7 +52,13 @@ impl RvqVae {
 
     /// Features `[b, 4 n, dim]` from code ids `[b, n, q]` (`-1` = layer dropped).
     pub fn decode_ids(&self, ids: Tensor<3, Int>) -> Tensor<3> {
-        self.decoder.forward(self.quantizer.ids_to_latent(ids))
+        self.decoder.forward(self.ids_to_latent(ids))
+    }
+
+    /// The continuous latent `[b, n, code_dim]` of code ids `[b, n, q]`: the sum of each
+    /// layer's code (`-1` = layer dropped, adds nothing).
+    pub fn ids_to_latent(&self, ids: Tensor<3, Int>) -> Tensor<3> {
+        self.quantizer.ids_to_latent(ids)
     }
 
     /// Features `[b, 4 n, dim]` from continuous latents `[b, n, code_dim]`. Differentiable:
