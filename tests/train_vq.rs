@@ -175,6 +175,7 @@ fn decoder_finetune_keeps_the_codes_and_lowers_the_error() {
 [data]
 dataset = "{}"
 window = 64
+short_window = 32
 batch_size = 16
 val_motions = 4
 
@@ -187,6 +188,7 @@ position_weight = 1.0
 [finetune]
 from = "{}"
 decoder_only = true
+dropout = 0.0
 
 [run]
 iterations = 40
@@ -205,6 +207,8 @@ log_every = 1
     let bad = root.path().join("bad.toml");
     std::fs::write(&bad, stage_two("[model]\npreset = \"tiny\"\n")).unwrap();
     assert_clean_failure(&maskcontrol(&["train", "vq", "--config", path_str(&bad), "--quiet"]), "remove [model]");
+    std::fs::write(&bad, stage_two("").replace("short_window = 32", "short_window = 64")).unwrap();
+    assert_clean_failure(&maskcontrol(&["train", "vq", "--config", path_str(&bad), "--quiet"]), "short_window must be");
 
     let config = root.path().join("tuned.toml");
     std::fs::write(&config, stage_two("")).unwrap();

@@ -38,6 +38,11 @@ pub enum Vq {
         /// Write the metrics as JSON here too.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Write one CSV line per motion here (id, frames, MPJPE, root-aligned MPJPE, pelvis
+        /// path length of the input and of the reconstruction, end-point error), to see which
+        /// motions the error comes from.
+        #[arg(long)]
+        per_motion: Option<PathBuf>,
     },
 }
 
@@ -79,7 +84,7 @@ pub fn run(cmd: Vq, backend: Option<Backend>) -> Result<()> {
                 mpjpe_mm(&joints, &reference)
             );
         }
-        Vq::Eval { model, data, split, json } => {
+        Vq::Eval { model, data, split, json, per_motion } => {
             let dir = ModelDir::open(&model)?;
             let vq = dir.load_vq(&device)?;
             let normalizer = dir.normalizer()?;
@@ -89,14 +94,24 @@ pub fn run(cmd: Vq, backend: Option<Backend>) -> Result<()> {
             let eval = evaluate(&vq, &set, &normalizer, threshold, &device)?;
             println!("{} motions: MPJPE {:.2} mm (global joints), {:.2} mm root-aligned", eval.motions, eval.mpjpe_mm, eval.root_aligned_mpjpe_mm);
             println!(
-                "  with the input's root channels: {:.2} mm; with its angular velocity only: {:.2} mm",
-                eval.true_root_mpjpe_mm, eval.true_heading_mpjpe_mm
+                "  with the input's root channels: {:.2} mm; with its angular velocity only: {:.2} mm; unquantized latent: {:.2} mm",
+                eval.true_root_mpjpe_mm, eval.true_heading_mpjpe_mm, eval.unquantized_mpjpe_mm
             );
             for (l, (u, d)) in eval.usage.iter().zip(&eval.dead).enumerate() {
                 println!("  layer {l}: {:.1}% of codes used, perplexity {:.1}, {:.1}% dead (EMA count < {threshold})", u.used * 100.0, u.perplexity, d * 100.0);
             }
             if let Some(path) = json {
                 maskcontrol_data::fsutil::write_text_atomic(&path, &serde_json::to_string_pretty(&eval)?)?;
+            }
+            if let Some(path) = per_motion {
+                let mut text = String::from("id,frames,mpjpe_mm,root_aligned_mpjpe_mm,path_m,reconstructed_path_m,end_error_m\n");
+                for m in &eval.per_motion {
+                    text += &format!(
+                        "{},{},{:.2},{:.2},{:.3},{:.3},{:.3}\n",
+                        m.id, m.frames, m.mpjpe_mm, m.root_aligned_mpjpe_mm, m.path_m, m.reconstructed_path_m, m.end_error_m
+                    );
+                }
+                maskcontrol_data::fsutil::write_text_atomic(&path, &text)?;
             }
         }
     }

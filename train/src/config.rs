@@ -36,8 +36,13 @@ pub fn model_from_section<C: Serialize + DeserializeOwned>(section: &toml::Table
 pub struct DataSection {
     /// HumanML3D-layout dataset folder (relative paths are from the working directory).
     pub dataset: PathBuf,
-    /// Training window in frames (a multiple of 4); shorter motions are not used for training.
+    /// Training window in frames (a multiple of 4); shorter motions are not used for training,
+    /// unless `short_window` takes them.
     pub window: usize,
+    /// Motions shorter than `window` but at least this long (a multiple of 4) train in batches
+    /// of their own, in windows of this length. Unset: only `window`.
+    #[serde(default)]
+    pub short_window: Option<usize>,
     pub batch_size: usize,
     /// Validation motions used for the periodic metrics (0 = the whole val split).
     #[serde(default)]

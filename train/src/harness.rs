@@ -25,8 +25,11 @@ pub struct Step<M> {
     /// Other scalars to log (detached).
     pub logs: Vec<(&'static str, Tensor<1>)>,
     /// Applied to the model after the optimiser step (e.g. the tokenizer's EMA codebooks).
-    pub after: Option<Box<dyn FnOnce(M) -> M>>,
+    pub after: Option<AfterStep<M>>,
 }
+
+/// A change applied to the model after the optimiser step.
+pub type AfterStep<M> = Box<dyn FnOnce(M) -> M>;
 
 pub trait Task {
     type Model: Module + ModuleSnapshot;

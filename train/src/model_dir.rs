@@ -105,7 +105,12 @@ impl ModelDir {
 
     /// The tokenizer, weights checked against its config.
     pub fn load_vq(&self, device: &Device) -> Result<RvqVae> {
-        let config = self.vq_config()?;
+        self.load_vq_as(&self.vq_config()?, device)
+    }
+
+    /// The tokenizer's weights in a model built from `config`, which may differ from the
+    /// folder's in training-only settings such as dropout (the shapes are checked).
+    pub fn load_vq_as(&self, config: &RvqVaeConfig, device: &Device) -> Result<RvqVae> {
         let model = assign_path_ids(config.init(device));
         load_weights(model, &self.root.join(&self.component("vq")?.weights))
     }

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{self, DataSection, OptimSection, RunSection};
 use crate::harness::{self, RunOptions, Step, Task, TrainSummary};
-use crate::data::{MotionSet, WindowSampler};
+use crate::data::{LengthGroups, MotionSet};
 use crate::metrics::{mpjpe_mm, root_aligned_mpjpe_mm, CodebookUsage};
 use crate::model_dir::{write_component, ModelDir};
 use crate::rng::{generator, Stream};
@@ -82,6 +82,12 @@ pub struct Finetune {
     /// `false`: train everything as stage one does (code ids change).
     #[serde(default)]
     pub decoder_only: bool,
+    /// Dropout inside the residual blocks for this stage (default: the starting tokenizer's).
+    /// Dropout makes the training-time decoder a noisy average of sub-networks; through the
+    /// ReLUs its mean output differs slightly from the inference-time one, and on the root
+    /// velocities such a bias integrates into trajectory drift.
+    #[serde(default)]
+    pub dropout: Option<f64>,
 }
 
 impl VqTrainConfig {
@@ -89,6 +95,9 @@ impl VqTrainConfig {
         let c: Self = config::parse(text, origin)?;
         if c.data.window == 0 || !c.data.window.is_multiple_of(4) {
             return Err(TrainError::Config(format!("{origin}: [data] window must be a positive multiple of 4, got {}", c.data.window)));
+        }
+        if let Some(short) = c.data.short_window.filter(|s| *s == 0 || !s.is_multiple_of(4) || *s >= c.data.window) {
+            return Err(TrainError::Config(format!("{origin}: [data] short_window must be a positive multiple of 4 below window ({}), got {short}", c.data.window)));
         }
         if c.data.batch_size == 0 || c.run.iterations == 0 {
             return Err(TrainError::Config(format!("{origin}: batch_size and iterations must be positive")));
@@ -103,7 +112,14 @@ impl VqTrainConfig {
     /// The model config: `[model]`, or for a fine-tune the starting tokenizer's.
     pub fn model_config(&self) -> Result<RvqVaeConfig> {
         match &self.finetune {
-            Some(f) => ModelDir::open(&f.from)?.vq_config(),
+            Some(f) => {
+                let config = ModelDir::open(&f.from)?.vq_config()?;
+                Ok(match f.dropout {
+                    Some(p) if (0.0..1.0).contains(&p) => config.with_dropout(p),
+                    Some(p) => return Err(TrainError::Config(format!("[finetune] dropout must be in [0, 1), got {p}"))),
+                    None => config,
+                })
+            }
             None => config::model_from_section(&self.model, &PRESETS()),
         }
     }
@@ -123,10 +139,40 @@ pub struct VqEvaluation {
     pub true_root_mpjpe_mm: f64,
     /// The same with only the root's angular velocity (channel 0) replaced: the heading drift.
     pub true_heading_mpjpe_mm: f64,
+    /// Global MPJPE of the decoder applied to the encoder's continuous latent, skipping the
+    /// quantizer: what the codebooks cost.
+    pub unquantized_mpjpe_mm: f64,
     pub usage: Vec<CodebookUsage>,
     /// Fraction of codes per layer whose EMA count is below the reset threshold (the ones the
     /// next training step would reset).
     pub dead: Vec<f64>,
+    /// One line per motion (not in the JSON summary).
+    #[serde(skip)]
+    pub per_motion: Vec<MotionError>,
+}
+
+/// The reconstruction error of one motion.
+#[derive(Clone, Debug, Serialize)]
+pub struct MotionError {
+    pub id: String,
+    pub frames: usize,
+    pub mpjpe_mm: f64,
+    pub root_aligned_mpjpe_mm: f64,
+    /// Length of the input's pelvis path on the ground plane, and of the reconstruction's.
+    pub path_m: f64,
+    pub reconstructed_path_m: f64,
+    /// Ground-plane distance between the two pelvises on the last frame.
+    pub end_error_m: f64,
+}
+
+/// Ground-plane distance between two points.
+fn ground_distance(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (a[0] - b[0]).hypot(a[2] - b[2])
+}
+
+/// Length of the pelvis path on the ground plane.
+fn path_length(joints: &maskcontrol_motion::Joints) -> f64 {
+    joints.frames.windows(2).map(|w| ground_distance(w[0][0], w[1][0])).sum()
 }
 
 /// A tensor's values as f32 (whatever its float type).
@@ -165,14 +211,16 @@ pub fn evaluate(model: &RvqVae, set: &MotionSet, normalizer: &Normalizer, reset_
     let codes = model.codebook(0).dims()[0];
     let mut counts = vec![vec![0u64; codes]; layers];
     let (mut error_sum, mut aligned_sum, mut frames_sum) = (0.0, 0.0, 0usize);
-    let (mut true_root_sum, mut true_heading_sum) = (0.0, 0.0);
-    for motion in &set.motions {
+    let (mut true_root_sum, mut true_heading_sum, mut unquantized_sum) = (0.0, 0.0, 0.0);
+    let mut per_motion = Vec::with_capacity(set.len());
+    for (id, motion) in set.ids.iter().zip(&set.motions) {
         let frames = motion.len() / FEATURE_DIM / 4 * 4;
         if frames == 0 {
             continue;
         }
         let x = batch_tensor(motion[..frames * FEATURE_DIM].to_vec(), 1, frames, device);
-        let ids = model.encode(x);
+        let latent = model.encode_latent(x);
+        let ids = model.quantize(latent.clone());
         let id_values = ints(ids.clone().into_data())?;
         for token in id_values.chunks(layers) {
             for (l, id) in token.iter().enumerate() {
@@ -187,8 +235,18 @@ pub fn evaluate(model: &RvqVae, set: &MotionSet, normalizer: &Normalizer, reset_
         let (pred_features, target_features) = (to_features(&y)?, to_features(&motion[..frames * FEATURE_DIM])?);
         let pred = recover_from_ric(&pred_features);
         let target = recover_from_ric(&target_features);
-        error_sum += mpjpe_mm(&pred, &target) * frames as f64;
-        aligned_sum += root_aligned_mpjpe_mm(&pred, &target) * frames as f64;
+        let (error, aligned) = (mpjpe_mm(&pred, &target), root_aligned_mpjpe_mm(&pred, &target));
+        error_sum += error * frames as f64;
+        aligned_sum += aligned * frames as f64;
+        per_motion.push(MotionError {
+            id: id.clone(),
+            frames,
+            mpjpe_mm: error,
+            root_aligned_mpjpe_mm: aligned,
+            path_m: path_length(&target),
+            reconstructed_path_m: path_length(&pred),
+            end_error_m: ground_distance(pred.frames[frames - 1][0], target.frames[frames - 1][0]),
+        });
         let with_true = |channels: usize| {
             let mut f = pred_features.clone();
             for (p, t) in f.frames.iter_mut().zip(&target_features.frames) {
@@ -198,6 +256,8 @@ pub fn evaluate(model: &RvqVae, set: &MotionSet, normalizer: &Normalizer, reset_
         };
         true_root_sum += with_true(4);
         true_heading_sum += with_true(1);
+        let unquantized = to_features(&floats(model.decode_latent(latent).into_data())?)?;
+        unquantized_sum += mpjpe_mm(&recover_from_ric(&unquantized), &target) * frames as f64;
         frames_sum += frames;
     }
     let dead = (0..layers).map(|l| dead_code_fraction(&model, l, reset_threshold)).collect();
@@ -207,8 +267,10 @@ pub fn evaluate(model: &RvqVae, set: &MotionSet, normalizer: &Normalizer, reset_
         root_aligned_mpjpe_mm: aligned_sum / frames_sum.max(1) as f64,
         true_root_mpjpe_mm: true_root_sum / frames_sum.max(1) as f64,
         true_heading_mpjpe_mm: true_heading_sum / frames_sum.max(1) as f64,
+        unquantized_mpjpe_mm: unquantized_sum / frames_sum.max(1) as f64,
         usage: counts.iter().map(|c| CodebookUsage::from_counts(c)).collect(),
         dead,
+        per_motion,
     })
 }
 
@@ -237,13 +299,13 @@ pub struct VqTask {
     config: VqTrainConfig,
     model_config: RvqVaeConfig,
     train_set: MotionSet,
-    sampler: WindowSampler,
+    sampler: LengthGroups,
     val_set: MotionSet,
     normalizer: Normalizer,
     norm_tensors: NormalizerTensors,
     /// For a decoder fine-tune: the inference codes of each training motion, and the windows
     /// over them (in tokens).
-    codes: Option<(Vec<Vec<i64>>, WindowSampler)>,
+    codes: Option<(Vec<Vec<i64>>, LengthGroups)>,
 }
 
 /// The argmin code ids of each motion of `set`, flat `tokens x layers` (the motion cropped to
@@ -264,8 +326,9 @@ impl VqTask {
     pub fn new(config: &VqTrainConfig, device: &Device) -> Result<Self> {
         let dataset = Dataset::open(&config.data.dataset)?;
         let normalizer = dataset.normalizer()?;
-        let train_set = MotionSet::load(&dataset, Split::Train, &normalizer, config.data.window, 0)?;
-        let sampler = WindowSampler::new(&train_set, config.data.window)?;
+        let (window, short) = (config.data.window, config.data.short_window);
+        let train_set = MotionSet::load(&dataset, Split::Train, &normalizer, short.unwrap_or(window), 0)?;
+        let sampler = LengthGroups::new(&(0..train_set.len()).map(|i| train_set.frames(i)).collect::<Vec<_>>(), window, short)?;
         let val_set = MotionSet::load(&dataset, Split::Val, &normalizer, 4, config.data.val_motions)?;
         let model_config = config.model_config()?;
         let codes = match &config.finetune {
@@ -280,7 +343,8 @@ impl VqTask {
                 }
                 let down = model_config.downsampling();
                 let ids = inference_codes(&dir.load_vq(device)?, &train_set, &device.clone().inner())?;
-                let sampler = WindowSampler::from_lengths(ids.iter().map(|m| m.len() / model_config.num_quantizers), config.data.window / down)?;
+                let tokens: Vec<usize> = ids.iter().map(|m| m.len() / model_config.num_quantizers).collect();
+                let sampler = LengthGroups::new(&tokens, window / down, short.map(|s| s / down))?;
                 Some((ids, sampler))
             }
             _ => None,
@@ -299,24 +363,26 @@ impl VqTask {
 
     fn batch(&self, iteration: u64, device: &Device) -> Tensor<3> {
         let mut rng = generator(self.config.run.seed, iteration, Stream::Data);
-        let data = self.sampler.batch(&self.train_set, &mut rng, self.config.data.batch_size);
-        batch_tensor(data, self.config.data.batch_size, self.config.data.window, device)
+        let sampler = self.sampler.pick_group(&mut rng);
+        let data = sampler.batch(&self.train_set, &mut rng, self.config.data.batch_size);
+        batch_tensor(data, self.config.data.batch_size, sampler.window(), device)
     }
 }
 
 impl VqTask {
     /// One decoder fine-tuning step: fixed inference codes in, features out; no codebook update.
-    fn decoder_step(&self, model: &RvqVae, codes: &[Vec<i64>], sampler: &WindowSampler, iteration: u64, seed: u64, device: &Device) -> Step<RvqVae> {
+    fn decoder_step(&self, model: &RvqVae, codes: &[Vec<i64>], groups: &LengthGroups, iteration: u64, seed: u64, device: &Device) -> Step<RvqVae> {
         let (layers, down) = (self.model_config.num_quantizers, self.model_config.downsampling());
-        let (batch, window) = (self.config.data.batch_size, self.config.data.window);
-        let tokens = window / down;
         let mut data_rng = generator(self.config.run.seed, iteration, Stream::Data);
+        let sampler = groups.pick_group(&mut data_rng);
+        let (batch, tokens) = (self.config.data.batch_size, sampler.window());
+        let window = tokens * down;
         let mut model_rng = generator(seed, iteration, Stream::Model);
         let (mut ids, mut features) = (Vec::with_capacity(batch * tokens * layers), Vec::with_capacity(batch * window * FEATURE_DIM));
         for _ in 0..batch {
             let (motion, start) = sampler.pick(&mut data_rng);
             // Quantizer dropout as in stage one, so the decoder still reads partial stacks.
-            let active = if model_rng.random::<f64>() < self.model_config.quantize_dropout_prob { model_rng.random_range(0..layers) + 1 } else { layers };
+            let active = self.active_layers(&mut model_rng);
             for token in codes[motion][start * layers..(start + tokens) * layers].chunks(layers) {
                 ids.extend(token.iter().enumerate().map(|(l, id)| if l < active { *id } else { -1 }));
             }
@@ -326,14 +392,27 @@ impl VqTask {
         let ids = Tensor::<3, Int>::from_data(TensorData::new(ids, [batch, tokens, layers]), device);
         let target = batch_tensor(features, batch, window, device);
         let reconstruction = model.decode_latent(model.ids_to_latent(ids).detach());
+        self.loss_step(reconstruction, target, None, None)
+    }
+
+    /// Quantizer dropout: with the config's probability, only layers `0..k` (k uniform), else all.
+    fn active_layers(&self, rng: &mut rand_chacha::ChaCha8Rng) -> usize {
+        let layers = self.model_config.num_quantizers;
+        if rng.random::<f64>() < self.model_config.quantize_dropout_prob { rng.random_range(0..layers) + 1 } else { layers }
+    }
+
+    /// The configured loss of a reconstruction (`commit`: the commitment loss, absent when the
+    /// codebooks are fixed) as a training step.
+    fn loss_step(&self, reconstruction: Tensor<3>, target: Tensor<3>, commit: Option<Tensor<1>>, after: Option<harness::AfterStep<RvqVae>>) -> Step<RvqVae> {
         let loss_config = &self.config.loss;
         let extra = extra_losses(&reconstruction, &target, loss_config, &self.norm_tensors);
-        let no_commit = Tensor::<1>::zeros([1], device);
-        let mut loss = reconstruction_loss(reconstruction, target, no_commit, loss_config.ric_weight, 0.0);
+        let commit_weight = if commit.is_some() { loss_config.commit_weight } else { 0.0 };
+        let commit = commit.unwrap_or_else(|| Tensor::<1>::zeros([1], &target.device()));
+        let mut loss = reconstruction_loss(reconstruction, target, commit, loss_config.ric_weight, commit_weight);
         if let Some(extra) = extra {
             loss.total = loss.total + extra;
         }
-        Step { loss: loss.total, logs: vec![("reconstruction", loss.reconstruction.detach()), ("ric", loss.ric.detach())], after: None }
+        Step { loss: loss.total, logs: vec![("reconstruction", loss.reconstruction.detach()), ("ric", loss.ric.detach())], after }
     }
 }
 
@@ -342,7 +421,7 @@ impl Task for VqTask {
 
     fn init(&self, device: &Device) -> Result<RvqVae> {
         match &self.config.finetune {
-            Some(f) => ModelDir::open(&f.from)?.load_vq(device),
+            Some(f) => ModelDir::open(&f.from)?.load_vq_as(&self.model_config, device),
             None => Ok(self.model_config.init(device)),
         }
     }
@@ -357,23 +436,12 @@ impl Task for VqTask {
             return Ok(self.decoder_step(model, codes, sampler, iteration, seed, device));
         }
         let batch = self.batch(iteration, device);
-        let layers = self.model_config.num_quantizers;
         let mut rng = generator(seed, iteration, Stream::Model);
-        // Quantize dropout: with this probability, train with layers 0..=k only, k uniform.
-        let active = if rng.random::<f64>() < self.model_config.quantize_dropout_prob { rng.random_range(0..layers) + 1 } else { layers };
+        let active = self.active_layers(&mut rng);
         let output = model.forward_train(batch.clone(), active, self.model_config.gumbel_temperature);
-        let loss_config = &self.config.loss;
-        let extra = extra_losses(&output.reconstruction, &batch, loss_config, &self.norm_tensors);
-        let mut loss = reconstruction_loss(output.reconstruction, batch, output.commit_loss, loss_config.ric_weight, loss_config.commit_weight);
-        if let Some(extra) = extra {
-            loss.total = loss.total + extra;
-        }
         let (stats, decay, threshold) = (output.stats, self.model_config.ema_decay, self.model_config.reset_threshold);
-        Ok(Step {
-            loss: loss.total,
-            logs: vec![("reconstruction", loss.reconstruction.detach()), ("ric", loss.ric.detach())],
-            after: Some(Box::new(move |m: RvqVae| m.apply_ema(&stats, decay, threshold))),
-        })
+        let after: harness::AfterStep<RvqVae> = Box::new(move |m: RvqVae| m.apply_ema(&stats, decay, threshold));
+        Ok(self.loss_step(output.reconstruction, batch, Some(output.commit_loss), Some(after)))
     }
 
     fn validate(&self, model: &RvqVae, device: &Device) -> Result<Option<(serde_json::Value, String)>> {

@@ -47,7 +47,12 @@ impl RvqVae {
     /// Code ids `[b, frames / 4, layers]` of normalised features `[b, frames, dim]`
     /// (`frames` a multiple of 4).
     pub fn encode(&self, features: Tensor<3>) -> Tensor<3, Int> {
-        self.quantizer.quantize(self.encoder.forward(features))
+        self.quantize(self.encoder.forward(features))
+    }
+
+    /// Argmin code ids `[b, n, layers]` of continuous latents `[b, n, code_dim]`.
+    pub fn quantize(&self, latent: Tensor<3>) -> Tensor<3, Int> {
+        self.quantizer.quantize(latent)
     }
 
     /// Features `[b, 4 n, dim]` from code ids `[b, n, q]` (`-1` = layer dropped).
