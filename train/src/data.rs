@@ -38,6 +38,11 @@ impl MotionSet {
         self.motions[i].len() / FEATURE_DIM
     }
 
+    /// The frame count of every motion.
+    pub fn lengths(&self) -> Vec<usize> {
+        (0..self.len()).map(|i| self.frames(i)).collect()
+    }
+
     pub fn len(&self) -> usize {
         self.motions.len()
     }
@@ -56,11 +61,6 @@ pub struct WindowSampler {
 }
 
 impl WindowSampler {
-    /// Windows of `window` frames over the motions of `set`.
-    pub fn new(set: &MotionSet, window: usize) -> Result<Self> {
-        Self::from_lengths((0..set.len()).map(|i| set.frames(i)), window)
-    }
-
     /// Windows of `window` steps over sequences of the given lengths (frames, or tokens).
     pub fn from_lengths(lengths: impl IntoIterator<Item = usize>, window: usize) -> Result<Self> {
         let mut total = 0u64;
@@ -118,15 +118,13 @@ pub struct LengthGroups {
 impl LengthGroups {
     pub fn new(lengths: &[usize], window: usize, short: Option<usize>) -> Result<Self> {
         let long = WindowSampler::from_lengths(lengths.iter().copied(), window)?;
-        let Some(short) = short.filter(|s| *s < window) else {
-            return Ok(Self { groups: vec![long], long_share: 1.0 });
-        };
+        let short = short.filter(|s| *s < window).unwrap_or(window);
         let in_short = |len: usize| (short..window).contains(&len);
         let short_steps: usize = lengths.iter().filter(|l| in_short(**l)).sum();
-        let long_steps: usize = lengths.iter().filter(|l| **l >= window).sum();
         if short_steps == 0 {
             return Ok(Self { groups: vec![long], long_share: 1.0 });
         }
+        let long_steps: usize = lengths.iter().filter(|l| **l >= window).sum();
         let sampler = WindowSampler::from_lengths(lengths.iter().map(|l| if in_short(*l) { *l } else { 0 }), short)?;
         Ok(Self { groups: vec![long, sampler], long_share: long_steps as f64 / (long_steps + short_steps) as f64 })
     }

@@ -328,7 +328,7 @@ impl VqTask {
         let normalizer = dataset.normalizer()?;
         let (window, short) = (config.data.window, config.data.short_window);
         let train_set = MotionSet::load(&dataset, Split::Train, &normalizer, short.unwrap_or(window), 0)?;
-        let sampler = LengthGroups::new(&(0..train_set.len()).map(|i| train_set.frames(i)).collect::<Vec<_>>(), window, short)?;
+        let sampler = LengthGroups::new(&train_set.lengths(), window, short)?;
         let val_set = MotionSet::load(&dataset, Split::Val, &normalizer, 4, config.data.val_motions)?;
         let model_config = config.model_config()?;
         let codes = match &config.finetune {
