@@ -38,6 +38,20 @@ pub struct VqLoss {
     /// reconstructed window, which penalises root drift directly. 0 = MoMask's loss.
     #[serde(default)]
     pub position_weight: f64,
+    /// How the global-position errors are averaged: `l1` (every error pulls equally) or `rms`
+    /// (the root of the mean squared error, in metres too, so the same weights apply; its
+    /// gradient grows with the error, so the windows that drift most pull hardest, as they do
+    /// in the global MPJPE).
+    #[serde(default)]
+    pub position_norm: PositionNorm,
+}
+
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum PositionNorm {
+    #[default]
+    L1,
+    Rms,
 }
 
 fn half() -> f64 {
@@ -50,7 +64,7 @@ fn commit() -> f64 {
 
 impl Default for VqLoss {
     fn default() -> Self {
-        Self { ric_weight: half(), commit_weight: commit(), root_weight: 0.0, position_weight: 0.0 }
+        Self { ric_weight: half(), commit_weight: commit(), root_weight: 0.0, position_weight: 0.0, position_norm: PositionNorm::L1 }
     }
 }
 
@@ -289,9 +303,18 @@ fn extra_losses(pred: &Tensor<3>, target: &Tensor<3>, loss: &VqLoss, stats: &Nor
     }
     if loss.position_weight > 0.0 {
         let joints = |x: &Tensor<3>| recover_tensor(stats.denormalize(x.clone()));
-        add((joints(pred) - joints(target).detach()).abs().mean() * loss.position_weight);
+        add(position_norm(joints(pred) - joints(target).detach(), loss.position_norm) * loss.position_weight);
     }
     total
+}
+
+/// The global-position error (metres) averaged as `norm` says.
+fn position_norm(error: Tensor<4>, norm: PositionNorm) -> Tensor<1> {
+    match norm {
+        PositionNorm::L1 => error.abs().mean(),
+        // The epsilon keeps the gradient of the square root finite at a perfect fit.
+        PositionNorm::Rms => (error.powi_scalar(2).mean() + 1e-8).sqrt(),
+    }
 }
 
 /// The tokenizer as a [`Task`] of the shared training loop.
@@ -466,4 +489,28 @@ impl Task for VqTask {
 pub fn train(config_text: &str, config: &VqTrainConfig, options: &RunOptions) -> Result<TrainSummary> {
     let task = VqTask::new(config, &options.device)?;
     harness::train(&task, config_text, &config.optim, &config.run, options)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn position_norms_average_the_errors_as_named() {
+        let device = Device::flex();
+        // Errors of 3 and 4 cm: L1 3.5 cm, RMS sqrt(12.5) = 3.536 cm.
+        let error = Tensor::<4>::from_data(TensorData::new(vec![0.03f32, -0.04], [1, 1, 1, 2]), &device);
+        let value = |norm| position_norm(error.clone(), norm).into_scalar::<f32>() as f64;
+        assert!((value(PositionNorm::L1) - 0.035).abs() < 1e-6);
+        assert!((value(PositionNorm::Rms) - 12.5f64.sqrt() / 100.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_position_norm_is_read_from_the_config_and_unknown_ones_are_refused() {
+        let parse = |text: &str| toml::from_str::<VqLoss>(text);
+        assert_eq!(parse("position_weight = 2.0").unwrap().position_norm, PositionNorm::L1);
+        assert_eq!(parse("position_norm = \"rms\"").unwrap().position_norm, PositionNorm::Rms);
+        let error = parse("position_norm = \"l2\"").unwrap_err().to_string();
+        assert!(error.contains("l2") && error.contains("rms"), "{error}");
+    }
 }
