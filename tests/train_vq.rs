@@ -99,9 +99,22 @@ fn training_lowers_the_loss_and_resume_is_exact() {
     // The trained tokenizer reconstructs a real clip and reports the error.
     let features = dataset.join("new_joint_vecs/dataset-2_walk_normal_001.npy");
     let joints = root.path().join("rec.npy");
-    let o = maskcontrol(&["vq", "reconstruct", "--model", path_str(&run), "--features", path_str(&features), "--out", path_str(&joints)]);
+    let decoded = root.path().join("rec-features.npy");
+    let o = maskcontrol(&[
+        "vq", "reconstruct", "--model", path_str(&run), "--features", path_str(&features), "--out", path_str(&joints),
+        "--features-out", path_str(&decoded),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("MPJPE"), "{}", stdout(&o));
+    // The decoded features are the ones the joints were recovered from, cropped to whole tokens.
+    use maskcontrol_data::humanml3d::{read_features, read_joints};
+    let (input, decoded, joints) = (read_features(&features).unwrap(), read_features(&decoded).unwrap(), read_joints(&joints).unwrap());
+    assert_eq!(decoded.len(), input.len() / 4 * 4);
+    let recovered = maskcontrol_motion::recover_from_ric(&decoded);
+    assert_eq!(recovered.frames.len(), joints.frames.len());
+    for (a, b) in recovered.frames.iter().flatten().zip(joints.frames.iter().flatten()) {
+        assert!((0..3).all(|c| (a[c] - b[c]).abs() < 1e-5), "{a:?} vs {b:?}");
+    }
     let e = maskcontrol(&["vq", "eval", "--model", path_str(&run), "--data", path_str(&dataset), "--split", "train"]);
     assert!(e.status.success() && stdout(&e).contains("perplexity"), "{}", stderr(&e));
 }
@@ -189,6 +202,7 @@ position_weight = 1.0
 from = "{}"
 decoder_only = true
 dropout = 0.0
+gumbel_temperature = 0.0
 
 [run]
 iterations = 40
@@ -209,12 +223,17 @@ log_every = 1
     assert_clean_failure(&maskcontrol(&["train", "vq", "--config", path_str(&bad), "--quiet"]), "remove [model]");
     std::fs::write(&bad, stage_two("").replace("short_window = 32", "short_window = 64")).unwrap();
     assert_clean_failure(&maskcontrol(&["train", "vq", "--config", path_str(&bad), "--quiet"]), "short_window must be");
+    std::fs::write(&bad, stage_two("").replace("gumbel_temperature = 0.0", "gumbel_temperature = -1.0")).unwrap();
+    assert_clean_failure(&maskcontrol(&["train", "vq", "--config", path_str(&bad), "--quiet"]), "gumbel_temperature must be 0 or more");
 
     let config = root.path().join("tuned.toml");
     std::fs::write(&config, stage_two("")).unwrap();
     let o = maskcontrol(&["train", "vq", "--config", path_str(&config), "--quiet"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let tuned = root.path().join("tuned");
+    // The stage's overrides are part of the model config it saves.
+    let saved = std::fs::read_to_string(tuned.join("vq.json")).unwrap();
+    assert!(saved.contains("\"dropout\": 0.0") && saved.contains("\"gumbel_temperature\": 0.0"), "{saved}");
 
     // Encoder and codebooks untouched, so the code ids are the same; the decoder changed.
     assert_eq!(clip_codes(&tuned, &dataset), clip_codes(&base, &dataset));

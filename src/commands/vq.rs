@@ -2,7 +2,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Subcommand;
-use maskcontrol_data::humanml3d::{read_features, write_joints, Dataset, Split};
+use maskcontrol_data::humanml3d::{read_features, write_features, write_joints, Dataset, Split};
 use maskcontrol_motion::recover_from_ric;
 use maskcontrol_train::data::MotionSet;
 use maskcontrol_train::metrics::mpjpe_mm;
@@ -24,6 +24,9 @@ pub enum Vq {
         /// Reconstructed joint positions (frames x 22 x 3).
         #[arg(long)]
         out: PathBuf,
+        /// Also write the reconstructed features (frames x 263, raw scale like the input).
+        #[arg(long)]
+        features_out: Option<PathBuf>,
     },
     /// MPJPE and codebook usage of the tokenizer on a dataset split.
     Eval {
@@ -66,7 +69,7 @@ impl From<SplitArg> for Split {
 pub fn run(cmd: Vq, backend: Option<Backend>) -> Result<()> {
     let device = backend::device(backend.unwrap_or(Backend::Cpu))?;
     match cmd {
-        Vq::Reconstruct { model, features, out } => {
+        Vq::Reconstruct { model, features, out, features_out } => {
             let dir = ModelDir::open(&model)?;
             let vq = dir.load_vq(&device)?;
             let normalizer = dir.normalizer()?;
@@ -75,6 +78,9 @@ pub fn run(cmd: Vq, backend: Option<Backend>) -> Result<()> {
             let joints = recover_from_ric(&output);
             let reference = recover_from_ric(&input);
             write_joints(&out, &joints)?;
+            if let Some(path) = features_out {
+                write_features(&path, &output)?;
+            }
             println!(
                 "{} frames -> {} tokens x {} layers -> {}; MPJPE {:.1} mm",
                 output.len(),

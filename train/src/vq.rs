@@ -102,6 +102,12 @@ pub struct Finetune {
     /// velocities such a bias integrates into trajectory drift.
     #[serde(default)]
     pub dropout: Option<f64>,
+    /// Temperature of the Gumbel-sampled code assignment for this stage (default: the starting
+    /// tokenizer's). 0 assigns by argmin, as inference does, so that encoder and decoder adapt
+    /// to the codes they will get (at 0.5, sampling picks another code for 6-14 % of the tokens
+    /// of the last three layers of the cpu tokenizer).
+    #[serde(default)]
+    pub gumbel_temperature: Option<f64>,
 }
 
 impl VqTrainConfig {
@@ -127,12 +133,18 @@ impl VqTrainConfig {
     pub fn model_config(&self) -> Result<RvqVaeConfig> {
         match &self.finetune {
             Some(f) => {
-                let config = ModelDir::open(&f.from)?.vq_config()?;
-                Ok(match f.dropout {
-                    Some(p) if (0.0..1.0).contains(&p) => config.with_dropout(p),
+                let mut config = ModelDir::open(&f.from)?.vq_config()?;
+                match f.dropout {
+                    Some(p) if (0.0..1.0).contains(&p) => config = config.with_dropout(p),
                     Some(p) => return Err(TrainError::Config(format!("[finetune] dropout must be in [0, 1), got {p}"))),
-                    None => config,
-                })
+                    None => {}
+                }
+                match f.gumbel_temperature {
+                    Some(t) if t.is_finite() && t >= 0.0 => config = config.with_gumbel_temperature(t),
+                    Some(t) => return Err(TrainError::Config(format!("[finetune] gumbel_temperature must be 0 or more, got {t}"))),
+                    None => {}
+                }
+                Ok(config)
             }
             None => config::model_from_section(&self.model, &PRESETS()),
         }
