@@ -189,6 +189,8 @@ fn decoder_finetune_keeps_the_codes_and_lowers_the_error() {
 dataset = "{}"
 window = 64
 short_window = 32
+long_window = 128
+sampling = "frames"
 batch_size = 16
 val_motions = 4
 
@@ -203,6 +205,7 @@ from = "{}"
 decoder_only = true
 dropout = 0.0
 gumbel_temperature = 0.0
+quantize_dropout = 0.0
 
 [run]
 iterations = 40
@@ -225,6 +228,12 @@ log_every = 1
     assert_clean_failure(&maskcontrol(&["train", "vq", "--config", path_str(&bad), "--quiet"]), "short_window must be");
     std::fs::write(&bad, stage_two("").replace("gumbel_temperature = 0.0", "gumbel_temperature = -1.0")).unwrap();
     assert_clean_failure(&maskcontrol(&["train", "vq", "--config", path_str(&bad), "--quiet"]), "gumbel_temperature must be 0 or more");
+    std::fs::write(&bad, stage_two("").replace("long_window = 128", "long_window = 64")).unwrap();
+    assert_clean_failure(&maskcontrol(&["train", "vq", "--config", path_str(&bad), "--quiet"]), "long_window must be");
+    std::fs::write(&bad, stage_two("").replace("quantize_dropout = 0.0", "quantize_dropout = 1.5")).unwrap();
+    assert_clean_failure(&maskcontrol(&["train", "vq", "--config", path_str(&bad), "--quiet"]), "quantize_dropout must be in [0, 1]");
+    std::fs::write(&bad, stage_two("").replace("sampling = \"frames\"", "sampling = \"motions\"")).unwrap();
+    assert_clean_failure(&maskcontrol(&["train", "vq", "--config", path_str(&bad), "--quiet"]), "sampling");
 
     let config = root.path().join("tuned.toml");
     std::fs::write(&config, stage_two("")).unwrap();
@@ -233,7 +242,7 @@ log_every = 1
     let tuned = root.path().join("tuned");
     // The stage's overrides are part of the model config it saves.
     let saved = std::fs::read_to_string(tuned.join("vq.json")).unwrap();
-    assert!(saved.contains("\"dropout\": 0.0") && saved.contains("\"gumbel_temperature\": 0.0"), "{saved}");
+    assert!(saved.contains("\"dropout\": 0.0") && saved.contains("\"gumbel_temperature\": 0.0") && saved.contains("\"quantize_dropout_prob\": 0.0"), "{saved}");
 
     // Encoder and codebooks untouched, so the code ids are the same; the decoder changed.
     assert_eq!(clip_codes(&tuned, &dataset), clip_codes(&base, &dataset));

@@ -43,6 +43,15 @@ pub struct DataSection {
     /// of their own, in windows of this length. Unset: only `window`.
     #[serde(default)]
     pub short_window: Option<usize>,
+    /// Motions at least this long (a multiple of 4 above `window`) train in windows of this
+    /// length, in batches of `batch_size * window / long_window` (about as many frames as a
+    /// batch of `window`). Unset: none.
+    #[serde(default)]
+    pub long_window: Option<usize>,
+    /// How windows are drawn: "windows" (default, uniform over window positions, as MoMask)
+    /// or "frames" (a motion in proportion to its length, so every frame weighs the same).
+    #[serde(default)]
+    pub sampling: crate::data::Sampling,
     pub batch_size: usize,
     /// Validation motions used for the periodic metrics (0 = the whole val split).
     #[serde(default)]

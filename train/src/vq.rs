@@ -108,6 +108,11 @@ pub struct Finetune {
     /// of the last three layers of the cpu tokenizer).
     #[serde(default)]
     pub gumbel_temperature: Option<f64>,
+    /// Probability of a batch training with only the first k quantizers, for this stage
+    /// (default: the starting tokenizer's, 0.2). Generation always decodes all layers, so a
+    /// last stage may spend the whole model on the full stack.
+    #[serde(default)]
+    pub quantize_dropout: Option<f64>,
 }
 
 impl VqTrainConfig {
@@ -118,6 +123,9 @@ impl VqTrainConfig {
         }
         if let Some(short) = c.data.short_window.filter(|s| *s == 0 || !s.is_multiple_of(4) || *s >= c.data.window) {
             return Err(TrainError::Config(format!("{origin}: [data] short_window must be a positive multiple of 4 below window ({}), got {short}", c.data.window)));
+        }
+        if let Some(long) = c.data.long_window.filter(|l| !l.is_multiple_of(4) || *l <= c.data.window) {
+            return Err(TrainError::Config(format!("{origin}: [data] long_window must be a multiple of 4 above window ({}), got {long}", c.data.window)));
         }
         if c.data.batch_size == 0 || c.run.iterations == 0 {
             return Err(TrainError::Config(format!("{origin}: batch_size and iterations must be positive")));
@@ -142,6 +150,11 @@ impl VqTrainConfig {
                 match f.gumbel_temperature {
                     Some(t) if t.is_finite() && t >= 0.0 => config = config.with_gumbel_temperature(t),
                     Some(t) => return Err(TrainError::Config(format!("[finetune] gumbel_temperature must be 0 or more, got {t}"))),
+                    None => {}
+                }
+                match f.quantize_dropout {
+                    Some(p) if (0.0..=1.0).contains(&p) => config = config.with_quantize_dropout_prob(p),
+                    Some(p) => return Err(TrainError::Config(format!("[finetune] quantize_dropout must be in [0, 1], got {p}"))),
                     None => {}
                 }
                 Ok(config)
@@ -361,9 +374,9 @@ impl VqTask {
     pub fn new(config: &VqTrainConfig, device: &Device) -> Result<Self> {
         let dataset = Dataset::open(&config.data.dataset)?;
         let normalizer = dataset.normalizer()?;
-        let (window, short) = (config.data.window, config.data.short_window);
+        let (window, short, long, batch) = (config.data.window, config.data.short_window, config.data.long_window, config.data.batch_size);
         let train_set = MotionSet::load(&dataset, Split::Train, &normalizer, short.unwrap_or(window), 0)?;
-        let sampler = LengthGroups::new(&train_set.lengths(), window, short)?;
+        let sampler = LengthGroups::new(&train_set.lengths(), window, short, long, config.data.sampling, batch)?;
         let val_set = MotionSet::load(&dataset, Split::Val, &normalizer, 4, config.data.val_motions)?;
         let model_config = config.model_config()?;
         let codes = match &config.finetune {
@@ -379,7 +392,7 @@ impl VqTask {
                 let down = model_config.downsampling();
                 let ids = inference_codes(&dir.load_vq(device)?, &train_set, &device.clone().inner())?;
                 let tokens: Vec<usize> = ids.iter().map(|m| m.len() / model_config.num_quantizers).collect();
-                let sampler = LengthGroups::new(&tokens, window / down, short.map(|s| s / down))?;
+                let sampler = LengthGroups::new(&tokens, window / down, short.map(|s| s / down), long.map(|l| l / down), config.data.sampling, batch)?;
                 Some((ids, sampler))
             }
             _ => None,
@@ -398,9 +411,9 @@ impl VqTask {
 
     fn batch(&self, iteration: u64, device: &Device) -> Tensor<3> {
         let mut rng = generator(self.config.run.seed, iteration, Stream::Data);
-        let sampler = self.sampler.pick_group(&mut rng);
-        let data = sampler.batch(&self.train_set, &mut rng, self.config.data.batch_size);
-        batch_tensor(data, self.config.data.batch_size, sampler.window(), device)
+        let (sampler, batch) = self.sampler.pick_group(&mut rng);
+        let data = sampler.batch(&self.train_set, &mut rng, batch);
+        batch_tensor(data, batch, sampler.window(), device)
     }
 }
 
@@ -409,8 +422,8 @@ impl VqTask {
     fn decoder_step(&self, model: &RvqVae, codes: &[Vec<i64>], groups: &LengthGroups, iteration: u64, seed: u64, device: &Device) -> Step<RvqVae> {
         let (layers, down) = (self.model_config.num_quantizers, self.model_config.downsampling());
         let mut data_rng = generator(self.config.run.seed, iteration, Stream::Data);
-        let sampler = groups.pick_group(&mut data_rng);
-        let (batch, tokens) = (self.config.data.batch_size, sampler.window());
+        let (sampler, batch) = groups.pick_group(&mut data_rng);
+        let tokens = sampler.window();
         let window = tokens * down;
         let mut model_rng = generator(seed, iteration, Stream::Model);
         let (mut ids, mut features) = (Vec::with_capacity(batch * tokens * layers), Vec::with_capacity(batch * window * FEATURE_DIM));
