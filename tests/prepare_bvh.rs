@@ -89,6 +89,55 @@ fn prepares_a_humanml3d_dataset_from_real_clips() {
     assert!(info.status.success() && stdout(&info).contains("train"), "{}", stderr(&info));
 }
 
+/// Horizontal distance the pelvis travels from the first frame to the last.
+fn travel(j: &maskcontrol_motion::Joints) -> f64 {
+    let (a, b) = (j.frames[0][0], j.frames.last().unwrap()[0]);
+    ((b[0] - a[0]).powi(2) + (b[2] - a[2]).powi(2)).sqrt()
+}
+
+#[test]
+fn speed_augmentation_adds_faster_and_slower_train_copies_only() {
+    let input = tempfile::tempdir().unwrap();
+    copy_clips(input.path());
+    let out_root = tempfile::tempdir().unwrap();
+    let (plain, fast) = (out_root.path().join("plain"), out_root.path().join("fast"));
+    let o = maskcontrol(&["prepare", "bvh", "--input", path_str(input.path()), "--out", path_str(&plain)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = maskcontrol(&["prepare", "bvh", "--input", path_str(input.path()), "--out", path_str(&fast), "--speeds", "0.8,1.25"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // The statistics and the val and test splits are those of the plain dataset.
+    for f in ["Mean.npy", "Std.npy", "val.txt", "test.txt"] {
+        assert_eq!(std::fs::read(plain.join(f)).unwrap(), std::fs::read(fast.join(f)).unwrap(), "{f}");
+    }
+    let (p, f) = (Dataset::open(&plain).unwrap(), Dataset::open(&fast).unwrap());
+    let train = p.ids(Split::Train).unwrap();
+    assert!(!train.is_empty());
+    // Every train motion is kept, and each new one is a speed copy (long clips get as many
+    // windows as their length at that speed needs).
+    let augmented = f.ids(Split::Train).unwrap();
+    assert!(train.iter().all(|i| augmented.contains(i)));
+    assert!(augmented.iter().all(|i| train.contains(i) || i.contains("-s080") || i.contains("-s125")), "{augmented:?}");
+    assert!(augmented.len() >= 3 * train.len() - 2, "{} motions from {}", augmented.len(), train.len());
+    for id in train.iter().filter(|i| !i.contains("-w")) {
+        let base = p.joints(id).unwrap();
+        for (speed, tag) in [(0.8, "s080"), (1.25, "s125")] {
+            let expected = (base.len() - 1) as f64 / speed;
+            if expected > 196.0 {
+                // Slowed past 196 frames: windows, as for a long clip.
+                assert!(f.joints(&format!("{id}-{tag}-w00")).is_ok(), "{id} x{speed}: no windows");
+                continue;
+            }
+            let copy = f.joints(&format!("{id}-{tag}")).unwrap();
+            assert!((copy.len() as f64 - 1.0 - expected).abs() <= 1.0, "{id} x{speed}: {} frames, {} at speed 1", copy.len(), base.len());
+            // The same path, covered in a different time (the last source frame may fall between samples).
+            assert!((travel(&copy) - travel(&base)).abs() < 0.1, "{id} x{speed}: travels {} m, {} m at speed 1", travel(&copy), travel(&base));
+            assert!(!f.captions(&format!("{id}-{tag}")).unwrap().is_empty());
+        }
+    }
+    let o = maskcontrol(&["prepare", "bvh", "--input", path_str(input.path()), "--out", path_str(&out_root.path().join("bad")), "--speeds", "0"]);
+    assert_clean_failure(&o, "--speeds: 0 is not a speed factor");
+}
+
 fn prepare_fails(files: &[(&str, String)], needle: &str) {
     let input = tempfile::tempdir().unwrap();
     for (name, text) in files {

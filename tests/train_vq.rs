@@ -244,6 +244,15 @@ log_every = 1
     let saved = std::fs::read_to_string(tuned.join("vq.json")).unwrap();
     assert!(saved.contains("\"dropout\": 0.0") && saved.contains("\"gumbel_temperature\": 0.0") && saved.contains("\"quantize_dropout_prob\": 0.0"), "{saved}");
 
+    // --from runs the same stage again from its own output; the run folder records it.
+    let again = root.path().join("again");
+    let o = maskcontrol(&["train", "vq", "--config", path_str(&config), "--from", path_str(&tuned), "--out", path_str(&again), "--iterations", "2", "--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let recorded = std::fs::read_to_string(again.join("train.toml")).unwrap();
+    assert!(recorded.contains(&format!("from = \"{}\"", tuned.display())), "{recorded}");
+    let plain = tiny_config(root.path(), &dataset, "plain", 2);
+    assert_clean_failure(&maskcontrol(&["train", "vq", "--config", path_str(&plain), "--from", path_str(&tuned), "--quiet"]), "--from needs");
+
     // Encoder and codebooks untouched, so the code ids are the same; the decoder changed.
     assert_eq!(clip_codes(&tuned, &dataset), clip_codes(&base, &dataset));
     let (w_base, w_tuned) = (weights(&base), weights(&tuned));

@@ -52,6 +52,11 @@ pub struct BvhArgs {
     /// MaskControl's moment.npy holds); 1 gives HumanML3D's plain statistics.
     #[arg(long, default_value_t = maskcontrol_motion::MOMASK_FEAT_BIAS)]
     feat_bias: f64,
+    /// Speed augmentation: also write every train-split clip played this many times as fast,
+    /// e.g. `--speeds 0.8,1.25` (ids suffixed -s080, -s125). Val and test stay as they are, and
+    /// Mean.npy/Std.npy come from the clips at their own speed only.
+    #[arg(long, value_delimiter = ',')]
+    speeds: Vec<f64>,
 }
 
 pub fn run(cmd: Prepare) -> Result<()> {
@@ -66,7 +71,11 @@ pub fn run(cmd: Prepare) -> Result<()> {
     if a.max_frames < 1 || a.window_stride < 1 {
         anyhow::bail!("--max-frames and --window-stride must be at least 1");
     }
+    if let Some(bad) = a.speeds.iter().find(|s| !(0.25..=4.0).contains(*s) || (**s - 1.0).abs() < 1e-6) {
+        anyhow::bail!("--speeds: {bad} is not a speed factor between 0.25 and 4 other than 1");
+    }
     let mut options = PrepareOptions::new(map);
+    options.speeds = a.speeds.clone();
     options.mirror = a.mirror;
     options.max_frames = a.max_frames;
     options.window_stride = a.window_stride;

@@ -38,6 +38,10 @@ pub struct TrainArgs {
     /// Override [run] iterations.
     #[arg(long)]
     iterations: Option<u64>,
+    /// Override [finetune] from (train vq with a [finetune] config only): the tokenizer the
+    /// fine-tune starts from, e.g. the output of the same config's previous run.
+    #[arg(long)]
+    from: Option<PathBuf>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -69,7 +73,13 @@ pub fn run(cmd: Train, backend: Option<Backend>) -> Result<()> {
     if let Some(n) = a.iterations {
         set("run", "iterations", toml::Value::Integer(n as i64));
     }
-    if a.out.is_some() || a.dataset.is_some() || a.iterations.is_some() {
+    if let Some(from) = &a.from {
+        match table.get_mut("finetune").and_then(|f| f.as_table_mut()) {
+            Some(finetune) if kind == "vq" => finetune.insert("from".into(), toml::Value::String(from.to_string_lossy().into_owned())),
+            _ => anyhow::bail!("{origin}: --from needs a `train vq` config with a [finetune] section"),
+        };
+    }
+    if a.out.is_some() || a.dataset.is_some() || a.iterations.is_some() || a.from.is_some() {
         text = table.to_string();
     }
     let (run, summary) = match kind {

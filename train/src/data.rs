@@ -85,14 +85,17 @@ impl WindowSampler {
     }
 
     pub fn with_sampling(lengths: impl IntoIterator<Item = usize>, window: usize, sampling: Sampling) -> Result<Self> {
-        let positions: Vec<u64> = lengths.into_iter().map(|len| (len + 1).saturating_sub(window) as u64).collect();
+        let lengths: Vec<usize> = lengths.into_iter().collect();
+        let positions: Vec<u64> = lengths.iter().map(|len| (len + 1).saturating_sub(window) as u64).collect();
         let mut total = 0u64;
-        let cumulative = positions
+        let cumulative = lengths
             .iter()
-            .map(|p| {
+            .zip(&positions)
+            .map(|(len, p)| {
+                // A motion too short for one window is never drawn, in either mode.
                 total += match sampling {
                     Sampling::Windows => *p,
-                    Sampling::Frames if *p > 0 => *p + window as u64 - 1,
+                    Sampling::Frames if *p > 0 => *len as u64,
                     Sampling::Frames => 0,
                 };
                 total
@@ -155,22 +158,23 @@ impl LengthGroups {
     pub fn new(lengths: &[usize], window: usize, short: Option<usize>, long: Option<usize>, sampling: Sampling, batch: usize) -> Result<Self> {
         let short = short.filter(|s| *s < window).unwrap_or(window);
         let long = long.filter(|l| *l > window).unwrap_or(usize::MAX);
-        let mut bounds = vec![(window, long, window, batch)];
+        // (shortest member, first length of the next group, batch size); a group's window is its shortest member.
+        let mut bounds = vec![(window, long, batch)];
         if short < window {
-            bounds.push((short, window, short, batch));
+            bounds.push((short, window, batch));
         }
         if long < usize::MAX {
-            bounds.push((long, usize::MAX, long, (batch * window / long).max(1)));
+            bounds.push((long, usize::MAX, (batch * window / long).max(1)));
         }
         let (mut groups, mut batches, mut steps) = (Vec::new(), Vec::new(), Vec::new());
-        for (i, (from, to, w, b)) in bounds.into_iter().enumerate() {
+        for (i, (from, to, b)) in bounds.into_iter().enumerate() {
             let member = |len: usize| (from..to).contains(&len);
             let held: usize = lengths.iter().filter(|l| member(**l)).sum();
             // The main group must exist (its error names the window); the others only when they hold motions.
             if held == 0 && i > 0 {
                 continue;
             }
-            groups.push(WindowSampler::with_sampling(lengths.iter().map(|l| if member(*l) { *l } else { 0 }), w, sampling)?);
+            groups.push(WindowSampler::with_sampling(lengths.iter().map(|l| if member(*l) { *l } else { 0 }), from, sampling)?);
             batches.push(b);
             steps.push(held as f64);
         }

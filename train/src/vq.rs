@@ -142,25 +142,28 @@ impl VqTrainConfig {
         match &self.finetune {
             Some(f) => {
                 let mut config = ModelDir::open(&f.from)?.vq_config()?;
-                match f.dropout {
-                    Some(p) if (0.0..1.0).contains(&p) => config = config.with_dropout(p),
-                    Some(p) => return Err(TrainError::Config(format!("[finetune] dropout must be in [0, 1), got {p}"))),
-                    None => {}
+                if let Some(p) = finetune_override(f.dropout, "dropout", |p| (0.0..1.0).contains(&p), "in [0, 1)")? {
+                    config = config.with_dropout(p);
                 }
-                match f.gumbel_temperature {
-                    Some(t) if t.is_finite() && t >= 0.0 => config = config.with_gumbel_temperature(t),
-                    Some(t) => return Err(TrainError::Config(format!("[finetune] gumbel_temperature must be 0 or more, got {t}"))),
-                    None => {}
+                if let Some(t) = finetune_override(f.gumbel_temperature, "gumbel_temperature", |t| t.is_finite() && t >= 0.0, "0 or more")? {
+                    config = config.with_gumbel_temperature(t);
                 }
-                match f.quantize_dropout {
-                    Some(p) if (0.0..=1.0).contains(&p) => config = config.with_quantize_dropout_prob(p),
-                    Some(p) => return Err(TrainError::Config(format!("[finetune] quantize_dropout must be in [0, 1], got {p}"))),
-                    None => {}
+                if let Some(p) = finetune_override(f.quantize_dropout, "quantize_dropout", |p| (0.0..=1.0).contains(&p), "in [0, 1]")? {
+                    config = config.with_quantize_dropout_prob(p);
                 }
                 Ok(config)
             }
             None => config::model_from_section(&self.model, &PRESETS()),
         }
+    }
+}
+
+/// A `[finetune]` override of the starting tokenizer's config: `None` keeps its value, a value
+/// outside `valid` is an error that names the key and its bound.
+fn finetune_override(value: Option<f64>, key: &str, valid: impl Fn(f64) -> bool, bound: &str) -> Result<Option<f64>> {
+    match value {
+        Some(v) if !valid(v) => Err(TrainError::Config(format!("[finetune] {key} must be {bound}, got {v}"))),
+        v => Ok(v),
     }
 }
 

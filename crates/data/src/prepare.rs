@@ -40,6 +40,11 @@ pub struct PrepareOptions {
     /// Divide the root and foot-contact stds of `Std.npy` by this (see
     /// `FeatureMoments::normalizer_with_bias`); MoMask's tokenizer trains with 25.
     pub feat_bias: f64,
+    /// Extra copies of every train-split clip played this many times faster (1.25) or slower
+    /// (0.8), ids suffixed `-s125` / `-s080`: speed augmentation. Val and test are never
+    /// augmented, and `Mean.npy`/`Std.npy` come from the clips at their own speed only, so a
+    /// model trained on the plain dataset normalises alike.
+    pub speeds: Vec<f64>,
 }
 
 impl PrepareOptions {
@@ -53,6 +58,7 @@ impl PrepareOptions {
             skip_invalid: false,
             overwrite: false,
             feat_bias: maskcontrol_motion::MOMASK_FEAT_BIAS,
+            speeds: vec![],
         }
     }
 }
@@ -246,21 +252,54 @@ fn convert_clip(clip: &ClipSource, dir: &Path, options: &PrepareOptions) -> std:
     }
     let split = split_of(&clip.id);
     let sidecar = read_sidecar_captions(&clip.path)?;
-    let total = joints.len() - 1;
-    let starts = window_starts(total, options.max_frames, options.window_stride);
     let mut result = ClipResult {
         split,
-        frames: total,
+        frames: joints.len() - 1,
         ids: vec![],
         written_frames: 0,
         captions: 0,
         moments: FeatureMoments::default(),
         round_trip: 0.0,
     };
+    write_windows(clip, &joints, &clip.id, true, &sidecar, dir, options, &mut result)?;
+    if split == Split::Train {
+        for &speed in &options.speeds {
+            // Declaring the source rate `speed` times higher plays the same frames `speed` times faster.
+            let fast = resample(&mapped, bvh.fps() * speed, FPS).map_err(|e| e.to_string())?;
+            if fast.len() >= 2 {
+                let id = format!("{}-{}", clip.id, speed_tag(speed));
+                write_windows(clip, &fast, &id, false, &sidecar, dir, options, &mut result)?;
+            }
+        }
+    }
+    Ok(result)
+}
+
+/// `-s125` for 1.25x: the id suffix of a speed-augmented copy.
+pub fn speed_tag(speed: f64) -> String {
+    format!("s{:03}", (speed * 100.0).round() as u32)
+}
+
+/// Writes the windows (and mirrors) of one motion at 20 fps; `in_moments` says whether its
+/// features count towards the train statistics.
+#[allow(clippy::too_many_arguments)]
+fn write_windows(
+    clip: &ClipSource,
+    joints: &Joints,
+    clip_id: &str,
+    in_moments: bool,
+    sidecar: &Option<Vec<Caption>>,
+    dir: &Path,
+    options: &PrepareOptions,
+    result: &mut ClipResult,
+) -> std::result::Result<(), String> {
+    let split = result.split;
+    let total = joints.len() - 1;
+    let starts = window_starts(total, options.max_frames, options.window_stride);
     for (w, start) in starts.iter().enumerate() {
         let len = options.max_frames.min(total);
         let window = Joints { frames: joints.frames[*start..start + len + 1].to_vec() };
-        let base_id = if starts.len() > 1 { format!("{}-w{:02}", clip.id, w) } else { clip.id.clone() };
+        let base_id = if starts.len() > 1 { format!("{clip_id}-w{w:02}") } else { clip_id.to_string() };
         let variants: Vec<(String, Joints, bool)> = if options.mirror {
             let m = mirror(&window);
             vec![(base_id.clone(), window, false), (format!("M{base_id}"), m, true)]
@@ -271,7 +310,7 @@ fn convert_clip(clip: &ClipSource, dir: &Path, options: &PrepareOptions) -> std:
             let (features, canonical) = process(&motion, &options.process).map_err(|e| e.to_string())?;
             let recovered = recover_from_ric(&features);
             result.round_trip = result.round_trip.max(max_error(&recovered, &canonical));
-            let captions = match (&clip.labels, &sidecar) {
+            let captions = match (&clip.labels, sidecar) {
                 (_, Some(lines)) => lines.clone(),
                 (Some((content, style)), None) => compose(content, style, &id, split == Split::Test, mirrored)?,
                 (None, None) => vec![],
@@ -280,7 +319,7 @@ fn convert_clip(clip: &ClipSource, dir: &Path, options: &PrepareOptions) -> std:
             write_features(&dir.join("new_joint_vecs").join(format!("{id}.npy")), &features).map_err(to_string)?;
             write_joints(&dir.join("new_joints").join(format!("{id}.npy")), &recovered).map_err(to_string)?;
             write_captions(&dir.join("texts").join(format!("{id}.txt")), &captions).map_err(to_string)?;
-            if split == Split::Train {
+            if split == Split::Train && in_moments {
                 result.moments.add(&features);
             }
             result.written_frames += features.len();
@@ -288,7 +327,7 @@ fn convert_clip(clip: &ClipSource, dir: &Path, options: &PrepareOptions) -> std:
             result.ids.push(id);
         }
     }
-    Ok(result)
+    Ok(())
 }
 
 fn max_error(a: &Joints, b: &Joints) -> f64 {
@@ -349,6 +388,7 @@ fn finish(input: &Path, dir: &Path, options: &PrepareOptions, report: &PrepareRe
         "facing": format!("{:?}", options.process.facing),
         "foot_contact_threshold": options.process.foot_contact_threshold,
         "feat_bias": options.feat_bias,
+        "speeds": options.speeds,
         "report": report,
     });
     write_text_atomic(&dir.join("prepare.json"), &serde_json::to_string_pretty(&summary).expect("json"))
