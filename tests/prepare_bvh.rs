@@ -6,6 +6,7 @@ use std::path::Path;
 
 use common::*;
 use maskcontrol_data::humanml3d::{Dataset, Split};
+use maskcontrol_eval::physical::pelvis_travel;
 use maskcontrol_motion::retarget::{bone_lengths, facing_direction};
 use maskcontrol_motion::skeleton::HUMANML3D_BONE_LENGTHS;
 
@@ -89,12 +90,6 @@ fn prepares_a_humanml3d_dataset_from_real_clips() {
     assert!(info.status.success() && stdout(&info).contains("train"), "{}", stderr(&info));
 }
 
-/// Horizontal distance the pelvis travels from the first frame to the last.
-fn travel(j: &maskcontrol_motion::Joints) -> f64 {
-    let (a, b) = (j.frames[0][0], j.frames.last().unwrap()[0]);
-    ((b[0] - a[0]).powi(2) + (b[2] - a[2]).powi(2)).sqrt()
-}
-
 #[test]
 fn speed_augmentation_adds_faster_and_slower_train_copies_only() {
     let input = tempfile::tempdir().unwrap();
@@ -130,12 +125,15 @@ fn speed_augmentation_adds_faster_and_slower_train_copies_only() {
             let copy = f.joints(&format!("{id}-{tag}")).unwrap();
             assert!((copy.len() as f64 - 1.0 - expected).abs() <= 1.0, "{id} x{speed}: {} frames, {} at speed 1", copy.len(), base.len());
             // The same path, covered in a different time (the last source frame may fall between samples).
-            assert!((travel(&copy) - travel(&base)).abs() < 0.1, "{id} x{speed}: travels {} m, {} m at speed 1", travel(&copy), travel(&base));
+            let (far, far_base) = (pelvis_travel(&copy), pelvis_travel(&base));
+            assert!((far - far_base).abs() < 0.1, "{id} x{speed}: travels {far} m, {far_base} m at speed 1");
             assert!(!f.captions(&format!("{id}-{tag}")).unwrap().is_empty());
         }
     }
     let o = maskcontrol(&["prepare", "bvh", "--input", path_str(input.path()), "--out", path_str(&out_root.path().join("bad")), "--speeds", "0"]);
     assert_clean_failure(&o, "--speeds: 0 is not a speed factor");
+    let o = maskcontrol(&["prepare", "bvh", "--input", path_str(input.path()), "--out", path_str(&out_root.path().join("bad")), "--speeds", "1.2,1.204"]);
+    assert_clean_failure(&o, "1.2 and 1.204 give the same id suffix -s120");
 }
 
 fn prepare_fails(files: &[(&str, String)], needle: &str) {

@@ -5,7 +5,7 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use maskcontrol_data::humanml3d::Split;
 use maskcontrol_data::jointmap::JointMap;
-use maskcontrol_data::prepare::{prepare, PrepareOptions};
+use maskcontrol_data::prepare::{prepare, speed_tag, PrepareOptions};
 use maskcontrol_motion::Facing;
 
 #[derive(Subcommand)]
@@ -71,8 +71,15 @@ pub fn run(cmd: Prepare) -> Result<()> {
     if a.max_frames < 1 || a.window_stride < 1 {
         anyhow::bail!("--max-frames and --window-stride must be at least 1");
     }
-    if let Some(bad) = a.speeds.iter().find(|s| !(0.25..=4.0).contains(*s) || (**s - 1.0).abs() < 1e-6) {
+    // The copies are named by the speed to the percent, so 1.0 (and speeds that round to it)
+    // would overwrite the clip itself, and two speeds with one name each other.
+    if let Some(bad) = a.speeds.iter().find(|s| !(0.25..=4.0).contains(*s) || speed_tag(**s) == speed_tag(1.0)) {
         anyhow::bail!("--speeds: {bad} is not a speed factor between 0.25 and 4 other than 1");
+    }
+    for (i, s) in a.speeds.iter().enumerate() {
+        if let Some(t) = a.speeds[..i].iter().find(|t| speed_tag(**t) == speed_tag(*s)) {
+            anyhow::bail!("--speeds: {t} and {s} give the same id suffix -{}", speed_tag(*s));
+        }
     }
     let mut options = PrepareOptions::new(map);
     options.speeds = a.speeds.clone();

@@ -261,73 +261,59 @@ fn convert_clip(clip: &ClipSource, dir: &Path, options: &PrepareOptions) -> std:
         moments: FeatureMoments::default(),
         round_trip: 0.0,
     };
-    write_windows(clip, &joints, &clip.id, true, &sidecar, dir, options, &mut result)?;
+    // The clip at its own speed (the only one in the train statistics), then its speed copies.
+    let mut motions = vec![(clip.id.clone(), joints, true)];
     if split == Split::Train {
         for &speed in &options.speeds {
             // Declaring the source rate `speed` times higher plays the same frames `speed` times faster.
             let fast = resample(&mapped, bvh.fps() * speed, FPS).map_err(|e| e.to_string())?;
             if fast.len() >= 2 {
-                let id = format!("{}-{}", clip.id, speed_tag(speed));
-                write_windows(clip, &fast, &id, false, &sidecar, dir, options, &mut result)?;
+                motions.push((format!("{}-{}", clip.id, speed_tag(speed)), fast, false));
+            }
+        }
+    }
+    for (motion_id, joints, in_moments) in motions {
+        let total = joints.len() - 1;
+        let starts = window_starts(total, options.max_frames, options.window_stride);
+        for (w, start) in starts.iter().enumerate() {
+            let len = options.max_frames.min(total);
+            let window = Joints { frames: joints.frames[*start..start + len + 1].to_vec() };
+            let base_id = if starts.len() > 1 { format!("{motion_id}-w{w:02}") } else { motion_id.clone() };
+            let variants: Vec<(String, Joints, bool)> = if options.mirror {
+                let m = mirror(&window);
+                vec![(base_id.clone(), window, false), (format!("M{base_id}"), m, true)]
+            } else {
+                vec![(base_id, window, false)]
+            };
+            for (id, motion, mirrored) in variants {
+                let (features, canonical) = process(&motion, &options.process).map_err(|e| e.to_string())?;
+                let recovered = recover_from_ric(&features);
+                result.round_trip = result.round_trip.max(max_error(&recovered, &canonical));
+                let captions = match (&clip.labels, &sidecar) {
+                    (_, Some(lines)) => lines.clone(),
+                    (Some((content, style)), None) => compose(content, style, &id, split == Split::Test, mirrored)?,
+                    (None, None) => vec![],
+                };
+                let to_string = |e: DataError| e.to_string();
+                write_features(&dir.join("new_joint_vecs").join(format!("{id}.npy")), &features).map_err(to_string)?;
+                write_joints(&dir.join("new_joints").join(format!("{id}.npy")), &recovered).map_err(to_string)?;
+                write_captions(&dir.join("texts").join(format!("{id}.txt")), &captions).map_err(to_string)?;
+                if split == Split::Train && in_moments {
+                    result.moments.add(&features);
+                }
+                result.written_frames += features.len();
+                result.captions += captions.len();
+                result.ids.push(id);
             }
         }
     }
     Ok(result)
 }
 
-/// `-s125` for 1.25x: the id suffix of a speed-augmented copy.
+/// `s125` for 1.25x: the id suffix of a speed-augmented copy (two speeds with one tag would
+/// write the same files, so the CLI refuses them).
 pub fn speed_tag(speed: f64) -> String {
     format!("s{:03}", (speed * 100.0).round() as u32)
-}
-
-/// Writes the windows (and mirrors) of one motion at 20 fps; `in_moments` says whether its
-/// features count towards the train statistics.
-#[allow(clippy::too_many_arguments)]
-fn write_windows(
-    clip: &ClipSource,
-    joints: &Joints,
-    clip_id: &str,
-    in_moments: bool,
-    sidecar: &Option<Vec<Caption>>,
-    dir: &Path,
-    options: &PrepareOptions,
-    result: &mut ClipResult,
-) -> std::result::Result<(), String> {
-    let split = result.split;
-    let total = joints.len() - 1;
-    let starts = window_starts(total, options.max_frames, options.window_stride);
-    for (w, start) in starts.iter().enumerate() {
-        let len = options.max_frames.min(total);
-        let window = Joints { frames: joints.frames[*start..start + len + 1].to_vec() };
-        let base_id = if starts.len() > 1 { format!("{clip_id}-w{w:02}") } else { clip_id.to_string() };
-        let variants: Vec<(String, Joints, bool)> = if options.mirror {
-            let m = mirror(&window);
-            vec![(base_id.clone(), window, false), (format!("M{base_id}"), m, true)]
-        } else {
-            vec![(base_id, window, false)]
-        };
-        for (id, motion, mirrored) in variants {
-            let (features, canonical) = process(&motion, &options.process).map_err(|e| e.to_string())?;
-            let recovered = recover_from_ric(&features);
-            result.round_trip = result.round_trip.max(max_error(&recovered, &canonical));
-            let captions = match (&clip.labels, sidecar) {
-                (_, Some(lines)) => lines.clone(),
-                (Some((content, style)), None) => compose(content, style, &id, split == Split::Test, mirrored)?,
-                (None, None) => vec![],
-            };
-            let to_string = |e: DataError| e.to_string();
-            write_features(&dir.join("new_joint_vecs").join(format!("{id}.npy")), &features).map_err(to_string)?;
-            write_joints(&dir.join("new_joints").join(format!("{id}.npy")), &recovered).map_err(to_string)?;
-            write_captions(&dir.join("texts").join(format!("{id}.txt")), &captions).map_err(to_string)?;
-            if split == Split::Train && in_moments {
-                result.moments.add(&features);
-            }
-            result.written_frames += features.len();
-            result.captions += captions.len();
-            result.ids.push(id);
-        }
-    }
-    Ok(())
 }
 
 fn max_error(a: &Joints, b: &Joints) -> f64 {
