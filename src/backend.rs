@@ -14,11 +14,8 @@ pub enum Backend {
     Wgpu,
 }
 
-pub const COMPILED: &[(Backend, bool)] = &[
-    (Backend::Cpu, cfg!(feature = "flex")),
-    (Backend::Ndarray, cfg!(feature = "ndarray")),
-    (Backend::Wgpu, cfg!(feature = "wgpu")),
-];
+pub const COMPILED: &[(Backend, bool)] =
+    &[(Backend::Cpu, cfg!(feature = "flex")), (Backend::Ndarray, cfg!(feature = "ndarray")), (Backend::Wgpu, cfg!(feature = "wgpu"))];
 
 /// A backend named in a config file.
 pub fn parse(name: &str) -> Result<Backend> {

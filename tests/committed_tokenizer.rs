@@ -10,11 +10,13 @@ use common::*;
 fn committed_cpu_tokenizer_is_within_50_mm_on_the_test_split() {
     let root = tempfile::tempdir().unwrap();
     let data = root.path().join("bandai-namco-hml");
-    let o = maskcontrol(&["prepare", "bvh", "--input", path_str(&bandai()), "--preset", "bandai-namco", "--mirror", "--out", path_str(&data)]);
+    let o =
+        maskcontrol(&["prepare", "bvh", "--input", path_str(&bandai()), "--preset", "bandai-namco", "--mirror", "--out", path_str(&data)]);
     assert!(o.status.success(), "{}", stderr(&o));
     let json = root.path().join("eval.json");
     let model = repo().join("models/cpu-tokenizer");
-    let o = maskcontrol(&["vq", "eval", "--model", path_str(&model), "--data", path_str(&data), "--split", "test", "--json", path_str(&json)]);
+    let o =
+        maskcontrol(&["vq", "eval", "--model", path_str(&model), "--data", path_str(&data), "--split", "test", "--json", path_str(&json)]);
     assert!(o.status.success(), "{}", stderr(&o));
     let eval: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(eval["motions"], 964, "the test split changed");

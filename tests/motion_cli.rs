@@ -18,7 +18,12 @@ fn to_joints_reproduces_new_joints() {
     let dir = tmp();
     let out = dir.path().join("j.npy");
     let o = maskcontrol(&[
-        "motion", "to-joints", "--features", path_str(&humanml3d_sample("012314_new_joint_vecs.npy")), "--out", path_str(&out),
+        "motion",
+        "to-joints",
+        "--features",
+        path_str(&humanml3d_sample("012314_new_joint_vecs.npy")),
+        "--out",
+        path_str(&out),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let got = read_joints(&out).unwrap().to_flat();
@@ -39,7 +44,16 @@ fn to_joints_denormalises_with_mean_and_std() {
     maskcontrol_data::humanml3d::write_features(&normalised, &norm.normalize(&raw)).unwrap();
     let out = dir.path().join("j.npy");
     let o = maskcontrol(&[
-        "motion", "to-joints", "--features", path_str(&normalised), "--mean", path_str(&mean), "--std", path_str(&std), "--out", path_str(&out),
+        "motion",
+        "to-joints",
+        "--features",
+        path_str(&normalised),
+        "--mean",
+        path_str(&mean),
+        "--std",
+        path_str(&std),
+        "--out",
+        path_str(&out),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let got = read_joints(&out).unwrap().to_flat();
@@ -51,9 +65,8 @@ fn to_joints_denormalises_with_mean_and_std() {
 fn to_features_reproduces_the_humanml3d_processing() {
     let dir = tmp();
     let out = dir.path().join("f.npy");
-    let o = maskcontrol(&[
-        "motion", "to-features", "--joints", path_str(&humanml3d_sample("012314_new_joints.npy")), "--out", path_str(&out),
-    ]);
+    let o =
+        maskcontrol(&["motion", "to-features", "--joints", path_str(&humanml3d_sample("012314_new_joints.npy")), "--out", path_str(&out)]);
     assert!(o.status.success(), "{}", stderr(&o));
     let got = read_features(&out).unwrap().to_flat();
     let want = read_features(&humanml3d_sample("012314_reprocessed_new_joint_vecs.npy")).unwrap().to_flat();
@@ -106,12 +119,16 @@ fn bad_npy_files_get_clear_errors_and_no_output() {
     }
     let garbage = dir.path().join("garbage.npy");
     std::fs::write(&garbage, b"not an npy file at all").unwrap();
-    assert_clean_failure(&maskcontrol(&["motion", "to-joints", "--features", path_str(&garbage), "--out", path_str(&out)]), "not a valid .npy");
+    assert_clean_failure(
+        &maskcontrol(&["motion", "to-joints", "--features", path_str(&garbage), "--out", path_str(&out)]),
+        "not a valid .npy",
+    );
     let missing = dir.path().join("missing.npy");
     assert_clean_failure(&maskcontrol(&["motion", "to-joints", "--features", path_str(&missing), "--out", path_str(&out)]), "missing.npy");
     assert!(!out.exists());
     // Nothing half-written was left behind either.
-    let leftovers: Vec<_> = std::fs::read_dir(dir.path()).unwrap().flatten().filter(|e| e.file_name().to_string_lossy().contains(".tmp")).collect();
+    let leftovers: Vec<_> =
+        std::fs::read_dir(dir.path()).unwrap().flatten().filter(|e| e.file_name().to_string_lossy().contains(".tmp")).collect();
     assert!(leftovers.is_empty());
 }
 
@@ -123,7 +140,10 @@ fn nan_features_and_wrong_joint_shapes_are_refused() {
     data[300] = f32::NAN;
     maskcontrol_data::npy::write_f32(&nan, &[3, 263], &data).unwrap();
     let out = dir.path().join("j.npy");
-    assert_clean_failure(&maskcontrol(&["motion", "to-joints", "--features", path_str(&nan), "--out", path_str(&out)]), "not a finite number");
+    assert_clean_failure(
+        &maskcontrol(&["motion", "to-joints", "--features", path_str(&nan), "--out", path_str(&out)]),
+        "not a finite number",
+    );
     let joints = dir.path().join("j21.npy");
     maskcontrol_data::npy::write_f32(&joints, &[5, 21, 3], &vec![0.0; 5 * 21 * 3]).unwrap();
     assert_clean_failure(&maskcontrol(&["motion", "to-features", "--joints", path_str(&joints), "--out", path_str(&out)]), "(N, 22, 3)");

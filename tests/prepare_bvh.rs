@@ -130,9 +130,27 @@ fn speed_augmentation_adds_faster_and_slower_train_copies_only() {
             assert!(!f.captions(&format!("{id}-{tag}")).unwrap().is_empty());
         }
     }
-    let o = maskcontrol(&["prepare", "bvh", "--input", path_str(input.path()), "--out", path_str(&out_root.path().join("bad")), "--speeds", "0"]);
+    let o = maskcontrol(&[
+        "prepare",
+        "bvh",
+        "--input",
+        path_str(input.path()),
+        "--out",
+        path_str(&out_root.path().join("bad")),
+        "--speeds",
+        "0",
+    ]);
     assert_clean_failure(&o, "--speeds: 0 is not a speed factor");
-    let o = maskcontrol(&["prepare", "bvh", "--input", path_str(input.path()), "--out", path_str(&out_root.path().join("bad")), "--speeds", "1.2,1.204"]);
+    let o = maskcontrol(&[
+        "prepare",
+        "bvh",
+        "--input",
+        path_str(input.path()),
+        "--out",
+        path_str(&out_root.path().join("bad")),
+        "--speeds",
+        "1.2,1.204",
+    ]);
     assert_clean_failure(&o, "1.2 and 1.204 give the same id suffix -s120");
 }
 
@@ -215,7 +233,11 @@ fn cmu_preset_maps_a_cmu_style_hierarchy() {
         let (name, parent, o) = joints[i];
         let pad = "  ".repeat(depth);
         let kind = if parent.is_none() { "ROOT" } else { "JOINT" };
-        let channels = if parent.is_none() { "6 Xposition Yposition Zposition Zrotation Yrotation Xrotation" } else { "3 Zrotation Yrotation Xrotation" };
+        let channels = if parent.is_none() {
+            "6 Xposition Yposition Zposition Zrotation Yrotation Xrotation"
+        } else {
+            "3 Zrotation Yrotation Xrotation"
+        };
         out.push_str(&format!("{pad}{kind} {name}\n{pad}{{\n{pad}  OFFSET {} {} {}\n{pad}  CHANNELS {channels}\n", o[0], o[1], o[2]));
         for (k, j) in joints.iter().enumerate() {
             if j.1 == Some(name) {

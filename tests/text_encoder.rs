@@ -51,13 +51,27 @@ fn minilm_reproduces_sentence_transformers() {
 fn text_embed_command_writes_embeddings() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("e.npy");
-    let o = maskcontrol(&["text", "embed", "--text", "a person waves the right hand", "--text", "someone runs", "--out", path_str(&out), "--model-dir", path_str(&minilm_dir())]);
+    let o = maskcontrol(&[
+        "text",
+        "embed",
+        "--text",
+        "a person waves the right hand",
+        "--text",
+        "someone runs",
+        "--out",
+        path_str(&out),
+        "--model-dir",
+        path_str(&minilm_dir()),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let a = maskcontrol_data::npy::read(&out).unwrap();
     assert_eq!(a.shape, vec![2, 384]);
     let norm: f32 = a.data[..384].iter().map(|x| x * x).sum::<f32>().sqrt();
     assert!((norm - 1.0).abs() < 1e-4);
-    assert_clean_failure(&maskcontrol(&["text", "embed", "--text", "x", "--out", path_str(&out), "--model-dir", path_str(dir.path())]), "config.json");
+    assert_clean_failure(
+        &maskcontrol(&["text", "embed", "--text", "x", "--out", path_str(&out), "--model-dir", path_str(dir.path())]),
+        "config.json",
+    );
 }
 
 /// A random CLIP text checkpoint in Hugging Face layout (tiny sizes) with a word-level tokenizer.
@@ -115,7 +129,8 @@ fn write_random_clip(dir: &Path, with_projection: bool, drop: Option<&str>) {
     });
     std::fs::write(dir.join("config.json"), config.to_string()).unwrap();
     let words = ["<unk>", "a", "person", "walks", "waves", "runs", "the", "right", "hand", "left", "<pad>", "<eot>"];
-    let vocab_json: serde_json::Map<String, serde_json::Value> = words.iter().enumerate().map(|(i, w)| (w.to_string(), serde_json::json!(i))).collect();
+    let vocab_json: serde_json::Map<String, serde_json::Value> =
+        words.iter().enumerate().map(|(i, w)| (w.to_string(), serde_json::json!(i))).collect();
     let tokenizer = serde_json::json!({
         "version": "1.0", "truncation": null, "padding": null, "added_tokens": [], "normalizer": null,
         "pre_tokenizer": { "type": "WhitespaceSplit" }, "post_processor": null, "decoder": null,

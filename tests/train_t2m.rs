@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 
 use common::*;
 
-
 fn text_encoder() -> PathBuf {
     let dir = repo().join(maskcontrol_train::text::DEFAULT_DIR);
     assert!(dir.join("model.safetensors").is_file(), "run scripts/setup-text-encoder.sh");
@@ -75,11 +74,27 @@ fn transformers_learn_and_generation_is_deterministic() {
     let o = maskcontrol(&["train", "residual", "--config", path_str(&residual), "--quiet"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let l = losses(&model.join("full"));
-    assert!(mean(&l[50..]) < 0.9 * mean(&l[..10]), "residual transformer loss did not fall: {:.3} -> {:.3}", mean(&l[..10]), mean(&l[50..]));
+    assert!(
+        mean(&l[50..]) < 0.9 * mean(&l[..10]),
+        "residual transformer loss did not fall: {:.3} -> {:.3}",
+        mean(&l[..10]),
+        mean(&l[50..])
+    );
     // Pack the three runs into one model folder: each component and its training record come
     // from the run that trained it, though the later runs hold copies of the tokenizer.
     let full = model.join("packed");
-    let o = maskcontrol(&["model", "pack", "--from", path_str(&vq), "--from", path_str(&model.join("mmm-run")), "--from", path_str(&model.join("full")), "--out", path_str(&full)]);
+    let o = maskcontrol(&[
+        "model",
+        "pack",
+        "--from",
+        path_str(&vq),
+        "--from",
+        path_str(&model.join("mmm-run")),
+        "--from",
+        path_str(&model.join("full")),
+        "--out",
+        path_str(&full),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let record = |name: &str| std::fs::read_to_string(full.join("training").join(format!("{name}.toml"))).unwrap();
     assert!(record("vq").contains("window = 32"), "{}", record("vq"));
@@ -128,5 +143,8 @@ fn transformers_learn_and_generation_is_deterministic() {
     let bad = root.path().join("bad.txt");
     std::fs::write(&bad, "a person walks\n").unwrap();
     assert_clean_failure(&generate(&c, &["--prompts", path_str(&bad)]), "caption#length");
-    assert_clean_failure(&maskcontrol(&["generate", "--model", path_str(&dataset), "--text", "x", "--out", path_str(&c)]), "no model folder");
+    assert_clean_failure(
+        &maskcontrol(&["generate", "--model", path_str(&dataset), "--text", "x", "--out", path_str(&c)]),
+        "no model folder",
+    );
 }

@@ -8,7 +8,6 @@ use burn::tensor::Device;
 use common::*;
 use maskcontrol_train::model_dir::ModelDir;
 
-
 fn prepared_dataset(root: &Path) -> PathBuf {
     prepare_clips(root, &TRAINING_CLIPS)
 }
@@ -80,7 +79,16 @@ fn training_lowers_the_loss_and_resume_is_exact() {
     let first: f64 = l[..10].iter().sum::<f64>() / 10.0;
     let last: f64 = l[110..].iter().sum::<f64>() / 10.0;
     assert!(last < 0.85 * first, "loss did not fall: {first:.4} -> {last:.4}");
-    for f in ["manifest.json", "vq.json", "vq.safetensors", "Mean.npy", "Std.npy", "train.toml", "checkpoint/state.json", "checkpoint/optimizer.bpk"] {
+    for f in [
+        "manifest.json",
+        "vq.json",
+        "vq.safetensors",
+        "Mean.npy",
+        "Std.npy",
+        "train.toml",
+        "checkpoint/state.json",
+        "checkpoint/optimizer.bpk",
+    ] {
         assert!(run.join(f).is_file(), "{f} missing");
     }
 
@@ -101,8 +109,16 @@ fn training_lowers_the_loss_and_resume_is_exact() {
     let joints = root.path().join("rec.npy");
     let decoded = root.path().join("rec-features.npy");
     let o = maskcontrol(&[
-        "vq", "reconstruct", "--model", path_str(&run), "--features", path_str(&features), "--out", path_str(&joints),
-        "--features-out", path_str(&decoded),
+        "vq",
+        "reconstruct",
+        "--model",
+        path_str(&run),
+        "--features",
+        path_str(&features),
+        "--out",
+        path_str(&joints),
+        "--features-out",
+        path_str(&decoded),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("MPJPE"), "{}", stdout(&o));
@@ -129,7 +145,9 @@ fn mismatched_and_truncated_checkpoints_are_refused() {
     let run = root.path().join("run");
     let features = dataset.join("new_joint_vecs/dataset-2_walk_normal_001.npy");
     let out = root.path().join("rec.npy");
-    let reconstruct = |model: &Path| maskcontrol(&["vq", "reconstruct", "--model", path_str(model), "--features", path_str(&features), "--out", path_str(&out)]);
+    let reconstruct = |model: &Path| {
+        maskcontrol(&["vq", "reconstruct", "--model", path_str(model), "--features", path_str(&features), "--out", path_str(&out)])
+    };
 
     // A config of another size than the weights.
     let wrong = root.path().join("wrong");
@@ -242,16 +260,36 @@ log_every = 1
     let tuned = root.path().join("tuned");
     // The stage's overrides are part of the model config it saves.
     let saved = std::fs::read_to_string(tuned.join("vq.json")).unwrap();
-    assert!(saved.contains("\"dropout\": 0.0") && saved.contains("\"gumbel_temperature\": 0.0") && saved.contains("\"quantize_dropout_prob\": 0.0"), "{saved}");
+    assert!(
+        saved.contains("\"dropout\": 0.0")
+            && saved.contains("\"gumbel_temperature\": 0.0")
+            && saved.contains("\"quantize_dropout_prob\": 0.0"),
+        "{saved}"
+    );
 
     // --from runs the same stage again from its own output; the run folder records it.
     let again = root.path().join("again");
-    let o = maskcontrol(&["train", "vq", "--config", path_str(&config), "--from", path_str(&tuned), "--out", path_str(&again), "--iterations", "2", "--quiet"]);
+    let o = maskcontrol(&[
+        "train",
+        "vq",
+        "--config",
+        path_str(&config),
+        "--from",
+        path_str(&tuned),
+        "--out",
+        path_str(&again),
+        "--iterations",
+        "2",
+        "--quiet",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let recorded = std::fs::read_to_string(again.join("train.toml")).unwrap();
     assert!(recorded.contains(&format!("from = \"{}\"", tuned.display())), "{recorded}");
     let plain = tiny_config(root.path(), &dataset, "plain", 2);
-    assert_clean_failure(&maskcontrol(&["train", "vq", "--config", path_str(&plain), "--from", path_str(&tuned), "--quiet"]), "--from needs");
+    assert_clean_failure(
+        &maskcontrol(&["train", "vq", "--config", path_str(&plain), "--from", path_str(&tuned), "--quiet"]),
+        "--from needs",
+    );
 
     // Encoder and codebooks untouched, so the code ids are the same; the decoder changed.
     assert_eq!(clip_codes(&tuned, &dataset), clip_codes(&base, &dataset));

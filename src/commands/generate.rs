@@ -69,10 +69,12 @@ fn read_prompts(path: &Path) -> Result<Vec<(String, usize)>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
     let mut prompts = Vec::new();
     for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-        let (caption, length) = line
-            .rsplit_once('#')
-            .with_context(|| format!("{} line {}: expected 'caption#length'", path.display(), i + 1))?;
-        let length: usize = length.trim().parse().with_context(|| format!("{} line {}: '{}' is not a length in frames", path.display(), i + 1, length.trim()))?;
+        let (caption, length) =
+            line.rsplit_once('#').with_context(|| format!("{} line {}: expected 'caption#length'", path.display(), i + 1))?;
+        let length: usize = length
+            .trim()
+            .parse()
+            .with_context(|| format!("{} line {}: '{}' is not a length in frames", path.display(), i + 1, length.trim()))?;
         if caption.trim().is_empty() {
             bail!("{} line {}: empty caption", path.display(), i + 1);
         }

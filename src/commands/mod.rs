@@ -32,7 +32,10 @@ pub fn text_encoder_dir(given: Option<std::path::PathBuf>) -> anyhow::Result<std
     }
     let script = std::path::Path::new("scripts/setup-text-encoder.sh");
     if std::env::var_os("MASKCONTROL_TEXT_ENCODER").is_some() || !script.is_file() {
-        anyhow::bail!("{}: no sentence encoder there (run scripts/setup-text-encoder.sh from the repository, or pass --text-encoder)", dir.display());
+        anyhow::bail!(
+            "{}: no sentence encoder there (run scripts/setup-text-encoder.sh from the repository, or pass --text-encoder)",
+            dir.display()
+        );
     }
     eprintln!("one-time setup: installing the all-MiniLM-L6-v2 sentence encoder ({})", script.display());
     let status = std::process::Command::new("bash").arg(script).status()?;

@@ -46,7 +46,11 @@ fn walk_size(dir: &std::path::Path) -> u64 {
                 .flatten()
                 .map(|e| {
                     let p = e.path();
-                    if p.is_dir() { walk_size(&p) } else { e.metadata().map_or(0, |m| m.len()) }
+                    if p.is_dir() {
+                        walk_size(&p)
+                    } else {
+                        e.metadata().map_or(0, |m| m.len())
+                    }
                 })
                 .sum()
         })

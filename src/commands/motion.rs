@@ -113,8 +113,7 @@ pub fn run(cmd: Motion) -> Result<()> {
                 facing: if a.exact_facing { Facing::Exact } else { Facing::Smoothed },
                 uniform_skeleton: !a.keep_skeleton,
             };
-            let (features, canonical) =
-                process(&joints, &options).map_err(|e| anyhow::anyhow!("{}: {e}", a.joints.display()))?;
+            let (features, canonical) = process(&joints, &options).map_err(|e| anyhow::anyhow!("{}: {e}", a.joints.display()))?;
             write_features(&a.out, &features)?;
             if let Some(path) = &a.canonical_out {
                 write_joints(path, &canonical)?;

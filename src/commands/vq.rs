@@ -98,13 +98,21 @@ pub fn run(cmd: Vq, backend: Option<Backend>) -> Result<()> {
             let set = MotionSet::load(&dataset, split.into(), &normalizer, 4, 0)?;
             let threshold = dir.vq_config()?.reset_threshold;
             let eval = evaluate(&vq, &set, &normalizer, threshold, &device)?;
-            println!("{} motions: MPJPE {:.2} mm (global joints), {:.2} mm root-aligned", eval.motions, eval.mpjpe_mm, eval.root_aligned_mpjpe_mm);
+            println!(
+                "{} motions: MPJPE {:.2} mm (global joints), {:.2} mm root-aligned",
+                eval.motions, eval.mpjpe_mm, eval.root_aligned_mpjpe_mm
+            );
             println!(
                 "  with the input's root channels: {:.2} mm; with its angular velocity only: {:.2} mm; unquantized latent: {:.2} mm",
                 eval.true_root_mpjpe_mm, eval.true_heading_mpjpe_mm, eval.unquantized_mpjpe_mm
             );
             for (l, (u, d)) in eval.usage.iter().zip(&eval.dead).enumerate() {
-                println!("  layer {l}: {:.1}% of codes used, perplexity {:.1}, {:.1}% dead (EMA count < {threshold})", u.used * 100.0, u.perplexity, d * 100.0);
+                println!(
+                    "  layer {l}: {:.1}% of codes used, perplexity {:.1}, {:.1}% dead (EMA count < {threshold})",
+                    u.used * 100.0,
+                    u.perplexity,
+                    d * 100.0
+                );
             }
             if let Some(path) = json {
                 maskcontrol_data::fsutil::write_text_atomic(&path, &serde_json::to_string_pretty(&eval)?)?;

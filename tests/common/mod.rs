@@ -22,11 +22,7 @@ pub fn humanml3d_sample(name: &str) -> PathBuf {
 /// The unpacked Bandai-Namco archives (`scripts/unpack-bandai.sh` puts them there).
 pub fn bandai() -> PathBuf {
     let dir = std::env::var_os("MASKCONTROL_BANDAI").map(PathBuf::from).unwrap_or_else(|| repo().join("data/bandai-namco"));
-    assert!(
-        dir.join("dataset").is_dir(),
-        "unpacked Bandai-Namco clips not found at {} (run scripts/unpack-bandai.sh)",
-        dir.display()
-    );
+    assert!(dir.join("dataset").is_dir(), "unpacked Bandai-Namco clips not found at {} (run scripts/unpack-bandai.sh)", dir.display());
     dir
 }
 

@@ -155,7 +155,14 @@ pub struct LengthGroups {
 }
 
 impl LengthGroups {
-    pub fn new(lengths: &[usize], window: usize, short: Option<usize>, long: Option<usize>, sampling: Sampling, batch: usize) -> Result<Self> {
+    pub fn new(
+        lengths: &[usize],
+        window: usize,
+        short: Option<usize>,
+        long: Option<usize>,
+        sampling: Sampling,
+        batch: usize,
+    ) -> Result<Self> {
         let short = short.filter(|s| *s < window).unwrap_or(window);
         let long = long.filter(|l| *l > window).unwrap_or(usize::MAX);
         // (shortest member, first length of the next group, batch size); a group's window is its shortest member.

@@ -82,7 +82,8 @@ impl Generator {
             .enumerate()
             .map(|(k, (_, frames))| {
                 let start = k * frames_total * FEATURE_DIM;
-                let f = Features::from_flat(&decoded[start..start + frames * FEATURE_DIM]).map_err(|e| TrainError::Checkpoint(e.to_string()))?;
+                let f = Features::from_flat(&decoded[start..start + frames * FEATURE_DIM])
+                    .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
                 Ok(self.normalizer.denormalize(&f))
             })
             .collect()

@@ -101,7 +101,10 @@ pub fn train<T: Task>(task: &T, config_text: &str, optim: &OptimSection, run: &R
     let device = &options.device;
     let existing = find_checkpoint(out);
     if existing.is_some() && !options.resume {
-        return Err(TrainError::Config(format!("{} already holds a training run; pass --resume to continue it or choose another [run] out", out.display())));
+        return Err(TrainError::Config(format!(
+            "{} already holds a training run; pass --resume to continue it or choose another [run] out",
+            out.display()
+        )));
     }
     if existing.is_none() && options.resume {
         return Err(TrainError::Config(format!("{}: no checkpoint to resume from", out.display())));
@@ -139,7 +142,8 @@ pub fn train<T: Task>(task: &T, config_text: &str, optim: &OptimSection, run: &R
     let stop = options.stop_after.map_or(total, |n| (state.iteration + n).min(total));
     let bar = if options.progress { indicatif::ProgressBar::new(total) } else { indicatif::ProgressBar::hidden() };
     bar.set_style(
-        indicatif::ProgressStyle::with_template("[{elapsed_precise}] {wide_bar} {pos}/{len} it ({per_sec}, ETA {eta}) {msg}").expect("template"),
+        indicatif::ProgressStyle::with_template("[{elapsed_precise}] {wide_bar} {pos}/{len} it ({per_sec}, ETA {eta}) {msg}")
+            .expect("template"),
     );
     bar.set_position(state.iteration);
     bar.reset_eta();
@@ -168,7 +172,10 @@ pub fn train<T: Task>(task: &T, config_text: &str, optim: &OptimSection, run: &R
         if state.iteration.is_multiple_of(run.log_every) || state.iteration == stop {
             last_loss = scalar(step.loss);
             if !last_loss.is_finite() {
-                return Err(TrainError::Config(format!("the loss became {last_loss} at iteration {}; lower the learning rate", state.iteration)));
+                return Err(TrainError::Config(format!(
+                    "the loss became {last_loss} at iteration {}; lower the learning rate",
+                    state.iteration
+                )));
             }
             let mut line = serde_json::json!({
                 "iteration": state.iteration, "loss": last_loss, "lr": lr,

@@ -13,8 +13,8 @@ use std::path::{Path, PathBuf};
 use burn::tensor::Device;
 use maskcontrol_data::fsutil::{read_text, write_text_atomic};
 use maskcontrol_data::humanml3d::{read_normalizer, write_normalizer};
-use maskcontrol_motion::Normalizer;
 use maskcontrol_mmm::{MaskTransformer, MaskTransformerConfig, ResidualTransformer, ResidualTransformerConfig};
+use maskcontrol_motion::Normalizer;
 use maskcontrol_rvq::{RvqVae, RvqVaeConfig};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -156,7 +156,9 @@ pub fn copy_component(from: &Path, to: &Path, name: &str) -> Result<()> {
     for file in [&component.config, &component.weights, &source.manifest.mean, &source.manifest.std] {
         let (a, b) = (from.join(file), to.join(file));
         let tmp = maskcontrol_data::fsutil::temporary_sibling(&b);
-        std::fs::copy(&a, &tmp).and_then(|_| std::fs::rename(&tmp, &b)).map_err(|e| model_error(&a, format!("cannot copy to {}: {e}", b.display())))?;
+        std::fs::copy(&a, &tmp)
+            .and_then(|_| std::fs::rename(&tmp, &b))
+            .map_err(|e| model_error(&a, format!("cannot copy to {}: {e}", b.display())))?;
     }
     let mut manifest = read_manifest(to).unwrap_or(Manifest { components: BTreeMap::new(), trained: None, ..source.manifest.clone() });
     manifest.components.insert(name.to_string(), component);
@@ -198,7 +200,10 @@ pub fn write_component<C: Serialize, M: burn::store::ModuleSnapshot>(
     if let Some(d) = dataset {
         manifest.dataset = Some(d.to_string());
         if d.contains("bandai") {
-            manifest.license = Some("CC BY-NC 4.0 (trained on the Bandai-Namco-Research-Motiondataset, (c) 2022 Bandai Namco Research Inc.; see NOTICE.md)".into());
+            manifest.license = Some(
+                "CC BY-NC 4.0 (trained on the Bandai-Namco-Research-Motiondataset, (c) 2022 Bandai Namco Research Inc.; see NOTICE.md)"
+                    .into(),
+            );
             write_text_atomic(&root.join("NOTICE.md"), maskcontrol_data::bandai::ATTRIBUTION)?;
         }
     }

@@ -99,7 +99,12 @@ impl TextMotion {
                 let x = Tensor::<3>::from_data(TensorData::new(f.to_flat(), [1, usable, FEATURE_DIM]), device);
                 let ids = crate::vq::ints(vq.encode(x).into_data())?;
                 let layers = vq.num_quantizers();
-                samples.push(Sample { id: name, tokens: ids.chunks(layers).map(<[i64]>::to_vec).collect(), captions: caps, frames: usable });
+                samples.push(Sample {
+                    id: name,
+                    tokens: ids.chunks(layers).map(<[i64]>::to_vec).collect(),
+                    captions: caps,
+                    frames: usable,
+                });
                 Ok(())
             };
             add(id.clone(), &features.frames, whole)?;
@@ -135,7 +140,8 @@ impl TextMotion {
 
     /// Every sample once, whole, with its first caption (validation), in batches.
     pub fn fixed_batches(&self, batch: usize) -> Vec<Batch> {
-        let picks: Vec<(usize, usize, usize, usize)> = self.samples.iter().enumerate().map(|(i, s)| (i, s.captions[0], 0, s.tokens.len())).collect();
+        let picks: Vec<(usize, usize, usize, usize)> =
+            self.samples.iter().enumerate().map(|(i, s)| (i, s.captions[0], 0, s.tokens.len())).collect();
         picks.chunks(batch.max(1)).map(|c| self.assemble(c)).collect()
     }
 

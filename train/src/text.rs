@@ -66,16 +66,19 @@ impl TextEncoder {
         }
         let config_path = dir.join("config.json");
         let config_text = std::fs::read_to_string(&config_path).map_err(|e| text_error(&config_path, format!("cannot read: {e}")))?;
-        let config: serde_json::Value = serde_json::from_str(&config_text).map_err(|e| text_error(&config_path, format!("not JSON: {e}")))?;
+        let config: serde_json::Value =
+            serde_json::from_str(&config_text).map_err(|e| text_error(&config_path, format!("not JSON: {e}")))?;
         let tokenizer_path = dir.join("tokenizer.json");
-        let mut tokenizer = tokenizers::Tokenizer::from_file(&tokenizer_path).map_err(|e| text_error(&tokenizer_path, format!("not a tokenizer: {e}")))?;
+        let mut tokenizer =
+            tokenizers::Tokenizer::from_file(&tokenizer_path).map_err(|e| text_error(&tokenizer_path, format!("not a tokenizer: {e}")))?;
         tokenizer.with_padding(None);
         tokenizer.with_truncation(None).map_err(|e| text_error(&tokenizer_path, e))?;
         let weights = dir.join("model.safetensors");
         let kind = config["model_type"].as_str().unwrap_or_default().to_string();
         let (model, max_len, pad_id) = match kind.as_str() {
             "bert" => {
-                let c: BertConfig = serde_json::from_value(config.clone()).map_err(|e| text_error(&config_path, format!("not a BERT config: {e}")))?;
+                let c: BertConfig =
+                    serde_json::from_value(config.clone()).map_err(|e| text_error(&config_path, format!("not a BERT config: {e}")))?;
                 let model = c.init(device).map_err(|e| text_error(&config_path, e))?;
                 let model = load_hf(model, &weights, bert::HF_KEY_MAP, bert::HF_UNUSED)?;
                 // sentence-transformers truncates at its own max_seq_length.
@@ -88,7 +91,8 @@ impl TextEncoder {
             }
             "clip_text_model" | "clip" => {
                 let section = if kind == "clip" { config["text_config"].clone() } else { config.clone() };
-                let mut c: ClipTextConfig = serde_json::from_value(section).map_err(|e| text_error(&config_path, format!("not a CLIP text config: {e}")))?;
+                let mut c: ClipTextConfig =
+                    serde_json::from_value(section).map_err(|e| text_error(&config_path, format!("not a CLIP text config: {e}")))?;
                 // The projection exists only in CLIPTextModelWithProjection / CLIPModel checkpoints.
                 if c.projection_dim.is_none() {
                     c.projection_dim = config["projection_dim"].as_u64().map(|p| p as usize);

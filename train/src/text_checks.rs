@@ -38,12 +38,8 @@ pub struct Report {
     pub ground_truth_pass_rate: f64,
 }
 
-const CATEGORIES: [Expectation; 4] = [
-    Expectation::Walk,
-    Expectation::Wave,
-    Expectation::RaiseHand(Side::Right),
-    Expectation::RaiseHand(Side::Left),
-];
+const CATEGORIES: [Expectation; 4] =
+    [Expectation::Walk, Expectation::Wave, Expectation::RaiseHand(Side::Right), Expectation::RaiseHand(Side::Left)];
 
 /// Up to `per_category` clips of each checked kind from `split` (original clips, not mirrored
 /// copies), spread over the split. The k-th clip of a kind is prompted with its k-th caption
@@ -67,7 +63,12 @@ pub fn select(dataset: &Dataset, split: Split, per_category: usize) -> Result<Ve
             let captions = dataset.captions(id)?;
             let Some(caption) = captions.get(k % captions.len().max(1)) else { continue };
             let frames = dataset.features(id)?.len();
-            cases.push(Case { clip: id.clone(), caption: caption.text.clone(), frames: (frames / 4 * 4).clamp(40, 196), expectation: category });
+            cases.push(Case {
+                clip: id.clone(),
+                caption: caption.text.clone(),
+                frames: (frames / 4 * 4).clamp(40, 196),
+                expectation: category,
+            });
         }
     }
     Ok(cases)

@@ -138,8 +138,13 @@ pub struct MmmTask {
 pub const MMM_PRESETS: fn() -> Vec<(&'static str, MaskTransformerConfig)> =
     || vec![("paper", MaskTransformerConfig::paper()), ("cpu", MaskTransformerConfig::cpu()), ("tiny", MaskTransformerConfig::tiny())];
 
-pub const RESIDUAL_PRESETS: fn() -> Vec<(&'static str, ResidualTransformerConfig)> =
-    || vec![("paper", ResidualTransformerConfig::paper()), ("cpu", ResidualTransformerConfig::cpu()), ("tiny", ResidualTransformerConfig::tiny())];
+pub const RESIDUAL_PRESETS: fn() -> Vec<(&'static str, ResidualTransformerConfig)> = || {
+    vec![
+        ("paper", ResidualTransformerConfig::paper()),
+        ("cpu", ResidualTransformerConfig::cpu()),
+        ("tiny", ResidualTransformerConfig::tiny()),
+    ]
+};
 
 impl MmmTask {
     pub fn new(config: &T2mTrainConfig, device: &Device) -> Result<Self> {
@@ -149,7 +154,12 @@ impl MmmTask {
     }
 
     /// Corrupted input ids, labels and padding of a batch.
-    fn corrupted(&self, batch: &Batch, uniform: &mut dyn FnMut() -> f64, device: &Device) -> (Tensor<2, Int>, Tensor<2, Int>, Tensor<2, Bool>) {
+    fn corrupted(
+        &self,
+        batch: &Batch,
+        uniform: &mut dyn FnMut() -> f64,
+        device: &Device,
+    ) -> (Tensor<2, Int>, Tensor<2, Int>, Tensor<2, Bool>) {
         let (b, n) = (batch.size(), batch.n);
         let pad = self.model_config.pad_id() as i64;
         let ids = batch.layer(0, self.shared.train.layers, pad);
@@ -191,7 +201,10 @@ impl Task for MmmTask {
             count += w;
         }
         let (loss, acc) = (loss / count, acc / count);
-        Ok(Some((serde_json::json!({ "cross_entropy": loss, "accuracy": acc, "samples": val.samples.len() }), format!("val cross-entropy {loss:.3}, accuracy {:.1}%", acc * 100.0))))
+        Ok(Some((
+            serde_json::json!({ "cross_entropy": loss, "accuracy": acc, "samples": val.samples.len() }),
+            format!("val cross-entropy {loss:.3}, accuracy {:.1}%", acc * 100.0),
+        )))
     }
 
     fn save(&self, out: &Path, model: &MaskTransformer) -> Result<()> {
@@ -220,7 +233,13 @@ impl ResidualTask {
 
     /// Summed embeddings of the layers below each sample's target layer, the target ids and the
     /// padding.
-    fn inputs(&self, model: &ResidualTransformer, batch: &Batch, targets: &[usize], device: &Device) -> (Tensor<3>, Tensor<2, Int>, Tensor<2, Bool>) {
+    fn inputs(
+        &self,
+        model: &ResidualTransformer,
+        batch: &Batch,
+        targets: &[usize],
+        device: &Device,
+    ) -> (Tensor<3>, Tensor<2, Int>, Tensor<2, Bool>) {
         let (b, n, layers) = (batch.size(), batch.n, self.shared.train.layers);
         let pad = model.pad_id() as i64;
         let mut history: Option<Tensor<3>> = None;
@@ -233,7 +252,8 @@ impl ResidualTask {
                 None => e,
             });
         }
-        let labels: Vec<i64> = (0..b).flat_map(|k| (0..n).map(move |t| (k, t))).map(|(k, t)| batch.ids[(k * n + t) * layers + targets[k]]).collect();
+        let labels: Vec<i64> =
+            (0..b).flat_map(|k| (0..n).map(move |t| (k, t))).map(|(k, t)| batch.ids[(k * n + t) * layers + targets[k]]).collect();
         (history.expect("at least one layer"), ids_tensor(labels, b, n, device), padding_mask(&batch.lens, n, device))
     }
 }

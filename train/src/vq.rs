@@ -5,16 +5,16 @@ use std::path::Path;
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use maskcontrol_data::humanml3d::{Dataset, Split};
-use maskcontrol_motion::{recover_from_ric, Features, Normalizer, FEATURE_DIM};
 use maskcontrol_motion::tensor::{recover_from_ric as recover_tensor, NormalizerTensors};
+use maskcontrol_motion::{recover_from_ric, Features, Normalizer, FEATURE_DIM};
 use maskcontrol_rvq::model::smooth_l1;
 use maskcontrol_rvq::{reconstruction_loss, RvqVae, RvqVaeConfig};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{self, DataSection, OptimSection, RunSection};
-use crate::harness::{self, RunOptions, Step, Task, TrainSummary};
 use crate::data::{LengthGroups, MotionSet};
+use crate::harness::{self, RunOptions, Step, Task, TrainSummary};
 use crate::metrics::{mpjpe_mm, root_aligned_mpjpe_mm, CodebookUsage};
 use crate::model_dir::{write_component, ModelDir};
 use crate::rng::{generator, Stream};
@@ -122,16 +122,24 @@ impl VqTrainConfig {
             return Err(TrainError::Config(format!("{origin}: [data] window must be a positive multiple of 4, got {}", c.data.window)));
         }
         if let Some(short) = c.data.short_window.filter(|s| *s == 0 || !s.is_multiple_of(4) || *s >= c.data.window) {
-            return Err(TrainError::Config(format!("{origin}: [data] short_window must be a positive multiple of 4 below window ({}), got {short}", c.data.window)));
+            return Err(TrainError::Config(format!(
+                "{origin}: [data] short_window must be a positive multiple of 4 below window ({}), got {short}",
+                c.data.window
+            )));
         }
         if let Some(long) = c.data.long_window.filter(|l| !l.is_multiple_of(4) || *l <= c.data.window) {
-            return Err(TrainError::Config(format!("{origin}: [data] long_window must be a multiple of 4 above window ({}), got {long}", c.data.window)));
+            return Err(TrainError::Config(format!(
+                "{origin}: [data] long_window must be a multiple of 4 above window ({}), got {long}",
+                c.data.window
+            )));
         }
         if c.data.batch_size == 0 || c.run.iterations == 0 {
             return Err(TrainError::Config(format!("{origin}: batch_size and iterations must be positive")));
         }
         if c.finetune.is_some() && !c.model.is_empty() {
-            return Err(TrainError::Config(format!("{origin}: a [finetune] run takes its model from the tokenizer it starts from; remove [model]")));
+            return Err(TrainError::Config(format!(
+                "{origin}: a [finetune] run takes its model from the tokenizer it starts from; remove [model]"
+            )));
         }
         c.model_config().map_err(|e| TrainError::Config(format!("{origin}: {e}")))?;
         Ok(c)
@@ -145,7 +153,8 @@ impl VqTrainConfig {
                 if let Some(p) = finetune_override(f.dropout, "dropout", |p| (0.0..1.0).contains(&p), "in [0, 1)")? {
                     config = config.with_dropout(p);
                 }
-                if let Some(t) = finetune_override(f.gumbel_temperature, "gumbel_temperature", |t| t.is_finite() && t >= 0.0, "0 or more")? {
+                if let Some(t) = finetune_override(f.gumbel_temperature, "gumbel_temperature", |t| t.is_finite() && t >= 0.0, "0 or more")?
+                {
                     config = config.with_gumbel_temperature(t);
                 }
                 if let Some(p) = finetune_override(f.quantize_dropout, "quantize_dropout", |p| (0.0..=1.0).contains(&p), "in [0, 1]")? {
@@ -325,7 +334,12 @@ fn dead_code_fraction(model: &RvqVae, layer: usize, threshold: f64) -> f64 {
 /// The optional root and global-position terms of the tokenizer loss.
 fn extra_losses(pred: &Tensor<3>, target: &Tensor<3>, loss: &VqLoss, stats: &NormalizerTensors) -> Option<Tensor<1>> {
     let mut total: Option<Tensor<1>> = None;
-    let mut add = |t: Tensor<1>| total = Some(match total.take() { Some(a) => a + t, None => t });
+    let mut add = |t: Tensor<1>| {
+        total = Some(match total.take() {
+            Some(a) => a + t,
+            None => t,
+        })
+    };
     if loss.root_weight > 0.0 {
         add(smooth_l1(pred.clone().narrow(2, 0, 4), target.clone().narrow(2, 0, 4)) * loss.root_weight);
     }
@@ -395,7 +409,14 @@ impl VqTask {
                 let down = model_config.downsampling();
                 let ids = inference_codes(&dir.load_vq(device)?, &train_set, &device.clone().inner())?;
                 let tokens: Vec<usize> = ids.iter().map(|m| m.len() / model_config.num_quantizers).collect();
-                let sampler = LengthGroups::new(&tokens, window / down, short.map(|s| s / down), long.map(|l| l / down), config.data.sampling, batch)?;
+                let sampler = LengthGroups::new(
+                    &tokens,
+                    window / down,
+                    short.map(|s| s / down),
+                    long.map(|l| l / down),
+                    config.data.sampling,
+                    batch,
+                )?;
                 Some((ids, sampler))
             }
             _ => None,
@@ -422,7 +443,15 @@ impl VqTask {
 
 impl VqTask {
     /// One decoder fine-tuning step: fixed inference codes in, features out; no codebook update.
-    fn decoder_step(&self, model: &RvqVae, codes: &[Vec<i64>], groups: &LengthGroups, iteration: u64, seed: u64, device: &Device) -> Step<RvqVae> {
+    fn decoder_step(
+        &self,
+        model: &RvqVae,
+        codes: &[Vec<i64>],
+        groups: &LengthGroups,
+        iteration: u64,
+        seed: u64,
+        device: &Device,
+    ) -> Step<RvqVae> {
         let (layers, down) = (self.model_config.num_quantizers, self.model_config.downsampling());
         let mut data_rng = generator(self.config.run.seed, iteration, Stream::Data);
         let (sampler, batch) = groups.pick_group(&mut data_rng);
@@ -449,12 +478,22 @@ impl VqTask {
     /// Quantizer dropout: with the config's probability, only layers `0..k` (k uniform), else all.
     fn active_layers(&self, rng: &mut rand_chacha::ChaCha8Rng) -> usize {
         let layers = self.model_config.num_quantizers;
-        if rng.random::<f64>() < self.model_config.quantize_dropout_prob { rng.random_range(0..layers) + 1 } else { layers }
+        if rng.random::<f64>() < self.model_config.quantize_dropout_prob {
+            rng.random_range(0..layers) + 1
+        } else {
+            layers
+        }
     }
 
     /// The configured loss of a reconstruction (`commit`: the commitment loss, absent when the
     /// codebooks are fixed) as a training step.
-    fn loss_step(&self, reconstruction: Tensor<3>, target: Tensor<3>, commit: Option<Tensor<1>>, after: Option<harness::AfterStep<RvqVae>>) -> Step<RvqVae> {
+    fn loss_step(
+        &self,
+        reconstruction: Tensor<3>,
+        target: Tensor<3>,
+        commit: Option<Tensor<1>>,
+        after: Option<harness::AfterStep<RvqVae>>,
+    ) -> Step<RvqVae> {
         let loss_config = &self.config.loss;
         let extra = extra_losses(&reconstruction, &target, loss_config, &self.norm_tensors);
         let commit_weight = if commit.is_some() { loss_config.commit_weight } else { 0.0 };
@@ -501,7 +540,8 @@ impl Task for VqTask {
         }
         let eval = evaluate(model, &self.val_set, &self.normalizer, self.model_config.reset_threshold, device)?;
         let used: Vec<String> = eval.usage.iter().map(|u| format!("{:.0}%", u.used * 100.0)).collect();
-        let summary = format!("val MPJPE {:.1} mm (root-aligned {:.1} mm), codes used per layer {used:?}", eval.mpjpe_mm, eval.root_aligned_mpjpe_mm);
+        let summary =
+            format!("val MPJPE {:.1} mm (root-aligned {:.1} mm), codes used per layer {used:?}", eval.mpjpe_mm, eval.root_aligned_mpjpe_mm);
         Ok(Some((serde_json::to_value(&eval).expect("serialises"), summary)))
     }
 

@@ -32,9 +32,7 @@ pub struct ClipSource {
 pub fn parse_bandai_name(stem: &str) -> Option<(String, String)> {
     let parts: Vec<&str> = stem.split('_').collect();
     match parts.as_slice() {
-        [dataset, content, style, number]
-            if dataset.starts_with("dataset-") && number.chars().all(|c| c.is_ascii_digit()) =>
-        {
+        [dataset, content, style, number] if dataset.starts_with("dataset-") && number.chars().all(|c| c.is_ascii_digit()) => {
             Some((content.to_string(), style.to_string()))
         }
         _ => None,
@@ -84,10 +82,7 @@ mod tests {
 
     #[test]
     fn bandai_names() {
-        assert_eq!(
-            parse_bandai_name("dataset-2_walk-turn-left_elderly_013"),
-            Some(("walk-turn-left".into(), "elderly".into()))
-        );
+        assert_eq!(parse_bandai_name("dataset-2_walk-turn-left_elderly_013"), Some(("walk-turn-left".into(), "elderly".into())));
         assert_eq!(parse_bandai_name("dataset-1_bow_not-confident_001"), Some(("bow".into(), "not-confident".into())));
         assert_eq!(parse_bandai_name("01_01"), None);
     }

@@ -93,11 +93,7 @@ impl Bvh {
             .map(|(i, _)| i)
             .ok_or("no MOTION section")?;
         let header_lines = text[..motion_at].lines().count();
-        let items = text[..motion_at]
-            .lines()
-            .enumerate()
-            .flat_map(|(i, l)| l.split_whitespace().map(move |t| (i + 1, t)))
-            .collect();
+        let items = text[..motion_at].lines().enumerate().flat_map(|(i, l)| l.split_whitespace().map(move |t| (i + 1, t))).collect();
         let mut tokens = Tokens { items, pos: 0 };
         tokens.expect("HIERARCHY")?;
         let mut joints = Vec::new();
@@ -157,12 +153,7 @@ impl Bvh {
     }
 }
 
-fn parse_joint(
-    tokens: &mut Tokens,
-    parent: Option<usize>,
-    joints: &mut Vec<BvhJoint>,
-    num_channels: &mut usize,
-) -> Result<(), String> {
+fn parse_joint(tokens: &mut Tokens, parent: Option<usize>, joints: &mut Vec<BvhJoint>, num_channels: &mut usize) -> Result<(), String> {
     let (line, name) = tokens.next("a joint name")?;
     if name == "{" {
         return Err(format!("line {line}: joint without a name"));

@@ -87,7 +87,11 @@ impl Caption {
 }
 
 fn fmt_tag(t: f64) -> String {
-    if t == 0.0 { "0.0".into() } else { format!("{t}") }
+    if t == 0.0 {
+        "0.0".into()
+    } else {
+        format!("{t}")
+    }
 }
 
 /// A HumanML3D-layout dataset on disk.

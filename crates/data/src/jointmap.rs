@@ -19,17 +19,18 @@ use serde::Deserialize;
 
 use crate::bvh::Bvh;
 
-pub const PRESETS: [(&str, &str); 2] = [
-    ("bandai-namco", include_str!("../../../configs/bvh/bandai-namco.toml")),
-    ("cmu", include_str!("../../../configs/bvh/cmu.toml")),
-];
+pub const PRESETS: [(&str, &str); 2] =
+    [("bandai-namco", include_str!("../../../configs/bvh/bandai-namco.toml")), ("cmu", include_str!("../../../configs/bvh/cmu.toml"))];
 
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(untagged)]
 pub enum Source {
     Joint(String),
     /// `lerp(between[0], between[1], weight)` (weight 0.5 unless given).
-    Between { between: [String; 2], weight: Option<f64> },
+    Between {
+        between: [String; 2],
+        weight: Option<f64>,
+    },
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -72,10 +73,7 @@ impl JointMap {
             return Err("invalid joint map: units_to_metres must be positive".into());
         }
         if let Some(unknown) = file.joints.keys().find(|k| !JOINT_NAMES.contains(&k.as_str())) {
-            return Err(format!(
-                "invalid joint map: '{unknown}' is not a HumanML3D joint (known: {})",
-                JOINT_NAMES.join(", ")
-            ));
+            return Err(format!("invalid joint map: '{unknown}' is not a HumanML3D joint (known: {})", JOINT_NAMES.join(", ")));
         }
         let missing: Vec<&str> = JOINT_NAMES.iter().copied().filter(|j| !file.joints.contains_key(*j)).collect();
         if !missing.is_empty() {
@@ -130,7 +128,11 @@ impl JointMap {
                     let (a, b, w) = resolved[j];
                     let p = lerp(pos[a], pos[b], w);
                     // Z-up sources: turn -90 degrees about X so that +Z becomes +Y.
-                    if self.z_up { [p[0] * s, p[2] * s, -p[1] * s] } else { [p[0] * s, p[1] * s, p[2] * s] }
+                    if self.z_up {
+                        [p[0] * s, p[2] * s, -p[1] * s]
+                    } else {
+                        [p[0] * s, p[1] * s, p[2] * s]
+                    }
                 })
             })
             .collect();

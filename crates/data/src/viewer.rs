@@ -25,9 +25,7 @@ pub fn render(joints: &Joints, title: &str, fps: f64, markers: &[Marker]) -> Str
     let frames: Vec<Vec<[f64; 3]>> = joints.frames.iter().map(|p| p.iter().map(|v| v.map(round)).collect()).collect();
     let targets: Vec<serde_json::Value> = markers
         .iter()
-        .map(|m| {
-            serde_json::json!({ "frame": m.frame, "always": m.frame.is_none(), "position": m.position.map(round) })
-        })
+        .map(|m| serde_json::json!({ "frame": m.frame, "always": m.frame.is_none(), "position": m.position.map(round) }))
         .collect();
     let data = serde_json::json!({ "title": title, "fps": fps, "joints": frames, "targets": targets });
     // `</` would end the script element early.

@@ -12,11 +12,7 @@ const RIGHT_WRIST: usize = 21;
 pub fn pelvis_travel(joints: &Joints) -> f64 {
     let Some(first) = joints.frames.first() else { return 0.0 };
     let start = first[PELVIS];
-    joints
-        .frames
-        .iter()
-        .map(|p| ((p[PELVIS][0] - start[0]).powi(2) + (p[PELVIS][2] - start[2]).powi(2)).sqrt())
-        .fold(0.0, f64::max)
+    joints.frames.iter().map(|p| ((p[PELVIS][0] - start[0]).powi(2) + (p[PELVIS][2] - start[2]).powi(2)).sqrt()).fold(0.0, f64::max)
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -32,11 +28,7 @@ pub fn wrist_lift(joints: &Joints, side: Side) -> f64 {
         Side::Left => (LEFT_WRIST, RIGHT_WRIST),
         Side::Right => (RIGHT_WRIST, LEFT_WRIST),
     };
-    joints
-        .frames
-        .iter()
-        .max_by(|a, b| a[up][1].total_cmp(&b[up][1]))
-        .map_or(0.0, |p| p[up][1] - p[other][1])
+    joints.frames.iter().max_by(|a, b| a[up][1].total_cmp(&b[up][1])).map_or(0.0, |p| p[up][1] - p[other][1])
 }
 
 /// What a caption asks for, as far as the checks can tell.

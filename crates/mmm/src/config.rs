@@ -41,7 +41,14 @@ impl MaskTransformerConfig {
 
     /// For tests.
     pub fn tiny() -> Self {
-        Self::new().with_num_codes(32).with_code_dim(16).with_latent_dim(32).with_num_layers(2).with_num_heads(2).with_ff_size(64).with_text_dim(384)
+        Self::new()
+            .with_num_codes(32)
+            .with_code_dim(16)
+            .with_latent_dim(32)
+            .with_num_layers(2)
+            .with_num_heads(2)
+            .with_ff_size(64)
+            .with_text_dim(384)
     }
 
     pub fn mask_id(&self) -> usize {

@@ -41,7 +41,15 @@ pub struct GenerationConfig {
 
 impl Default for GenerationConfig {
     fn default() -> Self {
-        Self { steps: 10, cond_scale: 4.0, res_cond_scale: 5.0, temperature: 1.0, topk_ratio: None, gumbel: true, sampling: Sampling::SoftEmbedding }
+        Self {
+            steps: 10,
+            cond_scale: 4.0,
+            res_cond_scale: 5.0,
+            temperature: 1.0,
+            topk_ratio: None,
+            gumbel: true,
+            sampling: Sampling::SoftEmbedding,
+        }
     }
 }
 
@@ -143,7 +151,11 @@ pub fn generate_base(
             embeddings = soft * (pad_f.clone().neg() + 1.0) + pad_emb.clone() * pad_f.clone();
         }
         let sampled = host_ints(probs.reshape([b * n, c]).categorical(1));
-        let confidence = host_floats(softmax(logits.clone(), 2).reshape([b * n, c]).gather(1, Tensor::<2, Int>::from_data(burn::tensor::TensorData::new(sampled.clone(), [b * n, 1]), &device)));
+        let confidence = host_floats(
+            softmax(logits.clone(), 2)
+                .reshape([b * n, c])
+                .gather(1, Tensor::<2, Int>::from_data(burn::tensor::TensorData::new(sampled.clone(), [b * n, 1]), &device)),
+        );
         for i in 0..b * n {
             if is_mask[i] > 0.5 {
                 ids[i] = sampled[i];
@@ -158,7 +170,13 @@ pub fn generate_base(
 
 /// The residual layers: layer `i` (1..) sees the summed embeddings of the argmax codes of layers
 /// below it. Returns the ids `[b, n]` of layers `1..num_quantizers`.
-pub fn generate_residual(model: &ResidualTransformer, base: &BaseOutput, text: Tensor<2>, token_lens: &[usize], config: &GenerationConfig) -> Vec<Tensor<2, Int>> {
+pub fn generate_residual(
+    model: &ResidualTransformer,
+    base: &BaseOutput,
+    text: Tensor<2>,
+    token_lens: &[usize],
+    config: &GenerationConfig,
+) -> Vec<Tensor<2, Int>> {
     let [b, n, _] = base.logits.dims();
     let device = base.logits.device();
     let padding = padding_mask(token_lens, n, &device);
@@ -186,15 +204,23 @@ pub fn generate_residual(model: &ResidualTransformer, base: &BaseOutput, text: T
 /// The continuous latent `[b, n, code_dim]` to decode: layer 0 as the expectation
 /// `softmax(logits / temperature) @ C_0` (MaskControl) or its ids' codes (MoMask), plus the
 /// residual layers' codes; padding positions are zero.
-pub fn latent(codebooks: &[Tensor<2>], base: &BaseOutput, residual: &[Tensor<2, Int>], token_lens: &[usize], config: &GenerationConfig) -> Tensor<3> {
+pub fn latent(
+    codebooks: &[Tensor<2>],
+    base: &BaseOutput,
+    residual: &[Tensor<2, Int>],
+    token_lens: &[usize],
+    config: &GenerationConfig,
+) -> Tensor<3> {
     let [b, n, c] = base.logits.dims();
     let device = base.logits.device();
     let d = codebooks[0].dims()[1];
-    let lookup = |table: &Tensor<2>, ids: Tensor<2, Int>| table.clone().select(0, ids.clamp(0, c as i64 - 1).reshape([b * n])).reshape([b, n, d]);
+    let lookup =
+        |table: &Tensor<2>, ids: Tensor<2, Int>| table.clone().select(0, ids.clamp(0, c as i64 - 1).reshape([b * n])).reshape([b, n, d]);
     let mut z = match config.sampling {
-        Sampling::SoftEmbedding => {
-            softmax(base.logits.clone() / config.temperature.max(1e-8), 2).reshape([b * n, c]).matmul(codebooks[0].clone()).reshape([b, n, d])
-        }
+        Sampling::SoftEmbedding => softmax(base.logits.clone() / config.temperature.max(1e-8), 2)
+            .reshape([b * n, c])
+            .matmul(codebooks[0].clone())
+            .reshape([b, n, d]),
         Sampling::Ids => lookup(&codebooks[0], base.ids.clone()),
     };
     for (ids, table) in residual.iter().zip(&codebooks[1..]) {
@@ -203,4 +229,3 @@ pub fn latent(codebooks: &[Tensor<2>], base: &BaseOutput, residual: &[Tensor<2, 
     let keep = padding_mask(token_lens, n, &device).bool_not().float().reshape([b, n, 1]);
     z * keep
 }
-

@@ -28,14 +28,7 @@ pub struct Corrupted {
 
 /// Corrupt `ids` (`[b][n]`, flattened; positions `>= lens[k]` are padding) with the uniform
 /// random numbers `uniform()` draws.
-pub fn corrupt(
-    ids: &[i64],
-    lens: &[usize],
-    n: usize,
-    num_codes: usize,
-    loss: LossTokens,
-    uniform: &mut dyn FnMut() -> f64,
-) -> Corrupted {
+pub fn corrupt(ids: &[i64], lens: &[usize], n: usize, num_codes: usize, loss: LossTokens, uniform: &mut dyn FnMut() -> f64) -> Corrupted {
     let (mask_id, pad_id) = (num_codes as i64, num_codes as i64 + 1);
     let mut input = Vec::with_capacity(ids.len());
     let mut labels = Vec::with_capacity(ids.len());

@@ -33,7 +33,8 @@ pub struct ResidualTransformer {
 impl ResidualTransformerConfig {
     pub fn init(&self, device: &Device) -> ResidualTransformer {
         assert!(self.num_quantizers >= 3, "the residual transformer needs at least 3 quantizer layers");
-        let table = |n: usize| Param::from_tensor(Tensor::random([n, self.num_codes + 1, self.code_dim], Distribution::Normal(0.0, 0.02), device));
+        let table =
+            |n: usize| Param::from_tensor(Tensor::random([n, self.num_codes + 1, self.code_dim], Distribution::Normal(0.0, 0.02), device));
         ResidualTransformer {
             token_embed_first: table(1),
             shared: table(self.num_quantizers - 2),
@@ -112,7 +113,12 @@ impl ResidualTransformer {
     pub fn forward_guided(&self, history: Tensor<3>, q: usize, text: Tensor<2>, padding: Tensor<2, Bool>, scale: f64) -> Tensor<3> {
         let b = history.dims()[0];
         guided(text, scale, |text, times| {
-            self.forward(Tensor::cat(vec![history.clone(); times], 0), &vec![q; b * times], text, Tensor::cat(vec![padding.clone(); times], 0))
+            self.forward(
+                Tensor::cat(vec![history.clone(); times], 0),
+                &vec![q; b * times],
+                text,
+                Tensor::cat(vec![padding.clone(); times], 0),
+            )
         })
     }
 }

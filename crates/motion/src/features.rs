@@ -66,16 +66,11 @@ impl Joints {
     pub fn from_flat(data: &[f32]) -> Result<Self, MotionError> {
         let per = NUM_JOINTS * 3;
         if !data.len().is_multiple_of(per) {
-            return Err(MotionError::Shape(format!(
-                "{} values is not a whole number of 22x3 frames",
-                data.len()
-            )));
+            return Err(MotionError::Shape(format!("{} values is not a whole number of 22x3 frames", data.len())));
         }
         check_finite(data)?;
-        let frames = data
-            .chunks_exact(per)
-            .map(|f| std::array::from_fn(|j| [f[3 * j] as f64, f[3 * j + 1] as f64, f[3 * j + 2] as f64]))
-            .collect();
+        let frames =
+            data.chunks_exact(per).map(|f| std::array::from_fn(|j| [f[3 * j] as f64, f[3 * j + 1] as f64, f[3 * j + 2] as f64])).collect();
         Ok(Self { frames })
     }
 
@@ -96,10 +91,7 @@ impl Features {
     /// From a flat row-major `frames x 263` buffer.
     pub fn from_flat(data: &[f32]) -> Result<Self, MotionError> {
         if !data.len().is_multiple_of(FEATURE_DIM) {
-            return Err(MotionError::Shape(format!(
-                "{} values is not a whole number of 263-d frames",
-                data.len()
-            )));
+            return Err(MotionError::Shape(format!("{} values is not a whole number of 263-d frames", data.len())));
         }
         check_finite(data)?;
         let frames = data.chunks_exact(FEATURE_DIM).map(|f| std::array::from_fn(|i| f[i] as f64)).collect();
@@ -176,11 +168,7 @@ pub struct Normalizer {
 impl Normalizer {
     pub fn new(mean: Vec<f32>, std: Vec<f32>) -> Result<Self, MotionError> {
         if mean.len() != FEATURE_DIM || std.len() != FEATURE_DIM {
-            return Err(MotionError::Shape(format!(
-                "mean and std must have {FEATURE_DIM} values, got {} and {}",
-                mean.len(),
-                std.len()
-            )));
+            return Err(MotionError::Shape(format!("mean and std must have {FEATURE_DIM} values, got {} and {}", mean.len(), std.len())));
         }
         check_finite(&mean)?;
         check_finite(&std)?;
@@ -199,11 +187,7 @@ impl Normalizer {
     }
 
     fn map(&self, features: &Features, f: impl Fn(f64, f64, f64) -> f64) -> Features {
-        let frames = features
-            .frames
-            .iter()
-            .map(|fr| std::array::from_fn(|i| f(fr[i], self.mean[i] as f64, self.std[i] as f64)))
-            .collect();
+        let frames = features.frames.iter().map(|fr| std::array::from_fn(|i| f(fr[i], self.mean[i] as f64, self.std[i] as f64))).collect();
         Features { frames }
     }
 

@@ -64,7 +64,11 @@ pub fn process(joints: &Joints, options: &ProcessOptions) -> Result<(Features, J
                 ids.map(|j| {
                     let d = sub(p[t + 1][j], p[t][j]);
                     let moved = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                    if moved < options.foot_contact_threshold { 1.0 } else { 0.0 }
+                    if moved < options.foot_contact_threshold {
+                        1.0
+                    } else {
+                        0.0
+                    }
                 })
             })
             .collect()
@@ -222,10 +226,7 @@ mod tests {
     #[test]
     fn one_frame_is_too_short() {
         let joints = Joints { frames: vec![standing_pose()] };
-        assert!(matches!(
-            joints_to_features(&joints, &ProcessOptions::default()),
-            Err(MotionError::TooShort { frames: 1, needed: 2 })
-        ));
+        assert!(matches!(joints_to_features(&joints, &ProcessOptions::default()), Err(MotionError::TooShort { frames: 1, needed: 2 })));
     }
 
     #[test]

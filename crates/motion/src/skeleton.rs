@@ -37,13 +37,8 @@ pub const PARENTS: [i32; NUM_JOINTS] = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 
 
 /// HumanML3D's kinematic chains: right leg, left leg, spine to head, right arm, left arm.
 /// The order matters: inverse kinematics walks them in this order.
-pub const KINEMATIC_CHAINS: [&[usize]; 5] = [
-    &[0, 2, 5, 8, 11],
-    &[0, 1, 4, 7, 10],
-    &[0, 3, 6, 9, 12, 15],
-    &[9, 14, 17, 19, 21],
-    &[9, 13, 16, 18, 20],
-];
+pub const KINEMATIC_CHAINS: [&[usize]; 5] =
+    [&[0, 2, 5, 8, 11], &[0, 1, 4, 7, 10], &[0, 3, 6, 9, 12, 15], &[9, 14, 17, 19, 21], &[9, 13, 16, 18, 20]];
 
 /// Rest-pose bone directions (HumanML3D `t2m_raw_offsets`); the local rotations in features
 /// 67..193 rotate these onto the actual bone directions.
@@ -77,9 +72,8 @@ pub const RAW_OFFSETS: [[f64; 3]; NUM_JOINTS] = [
 /// 000021); the values here were read off frame 0 of `012314_new_joints.npy` and a test checks
 /// them against that file.
 pub const HUMANML3D_BONE_LENGTHS: [f64; NUM_JOINTS] = [
-    0.0, 0.10307395, 0.10988335, 0.13156825, 0.39362317, 0.39018813, 0.14319026, 0.43243300,
-    0.42564332, 0.05736470, 0.14338176, 0.14941867, 0.21936000, 0.13748683, 0.14338283,
-    0.10303926, 0.13161398, 0.12298431, 0.25683984, 0.26309186, 0.26601186, 0.26987630,
+    0.0, 0.10307395, 0.10988335, 0.13156825, 0.39362317, 0.39018813, 0.14319026, 0.43243300, 0.42564332, 0.05736470, 0.14338176,
+    0.14941867, 0.21936000, 0.13748683, 0.14338283, 0.10303926, 0.13161398, 0.12298431, 0.25683984, 0.26309186, 0.26601186, 0.26987630,
 ];
 
 /// Left ankle and left foot: the joints whose speed decides the left foot contact.

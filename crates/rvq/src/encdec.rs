@@ -158,7 +158,8 @@ mod tests {
     fn nearest_upsampling_repeats_each_frame() {
         // PyTorch's Upsample(scale_factor=2, mode="nearest"): [a, b, c] -> [a, a, b, b, c, c].
         let device = Device::flex();
-        let up = Interpolate1dConfig::new().with_scale_factor(Some(2.0)).with_mode(InterpolateMode::Nearest).with_align_corners(false).init();
+        let up =
+            Interpolate1dConfig::new().with_scale_factor(Some(2.0)).with_mode(InterpolateMode::Nearest).with_align_corners(false).init();
         let x = Tensor::<3>::from_floats([[[1.0, 2.0, 3.0]]], &device);
         let y = up.forward(x).into_data().convert::<f32>().try_into_vec::<f32>().unwrap();
         assert_eq!(y, vec![1.0, 1.0, 2.0, 2.0, 3.0, 3.0]);

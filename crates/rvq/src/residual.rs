@@ -90,7 +90,12 @@ impl ResidualVq {
             ids.push(id.reshape([b * n, 1]));
         }
         let commit_loss = Tensor::cat(commit, 0).mean();
-        QuantizedTrain { quantized: quantized.reshape([b, n, d]), commit_loss, ids: Tensor::cat(ids, 1).reshape([b, n, self.layers.len()]), stats }
+        QuantizedTrain {
+            quantized: quantized.reshape([b, n, d]),
+            commit_loss,
+            ids: Tensor::cat(ids, 1).reshape([b, n, self.layers.len()]),
+            stats,
+        }
     }
 
     /// Initialise every codebook from one batch of latents, layer by layer on the residuals.

@@ -98,11 +98,16 @@ impl BertConfig {
                 token_type_embeddings: EmbeddingConfig::new(self.type_vocab_size, self.hidden_size).init(device),
                 layer_norm: norm.init(device),
             },
-            encoder: TransformerEncoderConfig::new(self.hidden_size, self.intermediate_size, self.num_attention_heads, self.num_hidden_layers)
-                .with_dropout(0.0)
-                .with_norm_first(false)
-                .with_layer_norm_eps(self.layer_norm_eps)
-                .init(device),
+            encoder: TransformerEncoderConfig::new(
+                self.hidden_size,
+                self.intermediate_size,
+                self.num_attention_heads,
+                self.num_hidden_layers,
+            )
+            .with_dropout(0.0)
+            .with_norm_first(false)
+            .with_layer_norm_eps(self.layer_norm_eps)
+            .init(device),
             hidden: self.hidden_size,
             max_len: self.max_position_embeddings,
         })

@@ -178,9 +178,8 @@ impl ClipText {
         let x = self.final_layer_norm.forward(x);
         let hidden = x.dims()[2];
         let index: Vec<i64> = self.eos_positions(tokens).iter().map(|p| *p as i64).collect();
-        let index = Tensor::<1, Int>::from_data(burn::tensor::TensorData::new(index, [batch]), device)
-            .reshape([batch, 1, 1])
-            .repeat_dim(2, hidden);
+        let index =
+            Tensor::<1, Int>::from_data(burn::tensor::TensorData::new(index, [batch]), device).reshape([batch, 1, 1]).repeat_dim(2, hidden);
         let pooled = x.gather(1, index).reshape([batch, hidden]);
         match &self.text_projection {
             Some(p) => p.forward(pooled),
