@@ -8,10 +8,10 @@ use std::path::Path;
 
 use burn::tensor::Device;
 use common::*;
-use maskcontrol_train::text::TextEncoder;
+use maskcontrol_pipeline::text::TextEncoder;
 
 fn minilm_dir() -> std::path::PathBuf {
-    let dir = repo().join(maskcontrol_train::text::DEFAULT_DIR);
+    let dir = repo().join(maskcontrol_pipeline::text::DEFAULT_DIR);
     assert!(dir.join("model.safetensors").is_file(), "MiniLM not installed at {} (run scripts/setup-text-encoder.sh)", dir.display());
     dir
 }

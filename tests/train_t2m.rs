@@ -7,27 +7,32 @@ use std::path::{Path, PathBuf};
 use common::*;
 
 fn text_encoder() -> PathBuf {
-    let dir = repo().join(maskcontrol_train::text::DEFAULT_DIR);
+    let dir = repo().join(maskcontrol_pipeline::text::DEFAULT_DIR);
     assert!(dir.join("model.safetensors").is_file(), "run scripts/setup-text-encoder.sh");
     dir
+}
+
+/// A tiny tokenizer trained on `dataset` into `out`.
+fn train_tokenizer(dataset: &Path, out: &Path, seed: u64) {
+    let config = out.with_extension("toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[model]\npreset = \"tiny\"\n[data]\ndataset = \"{}\"\nwindow = 32\nbatch_size = 8\n[optim]\nlr = 2e-3\n[run]\niterations = 20\nseed = {seed}\nout = \"{}\"\nlog_every = 5\n",
+            dataset.display(),
+            out.display()
+        ),
+    )
+    .unwrap();
+    let o = maskcontrol(&["train", "vq", "--config", path_str(&config), "--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
 }
 
 /// A prepared dataset and a tiny tokenizer trained on it.
 fn setup(root: &Path) -> (PathBuf, PathBuf) {
     let dataset = prepare_clips(root, &TRAINING_CLIPS);
     let vq = root.join("vq");
-    let config = root.join("vq.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "[model]\npreset = \"tiny\"\n[data]\ndataset = \"{}\"\nwindow = 32\nbatch_size = 8\n[optim]\nlr = 2e-3\n[run]\niterations = 20\nout = \"{}\"\nlog_every = 5\n",
-            dataset.display(),
-            vq.display()
-        ),
-    )
-    .unwrap();
-    let o = maskcontrol(&["train", "vq", "--config", path_str(&config), "--quiet"]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    train_tokenizer(&dataset, &vq, 0);
     (dataset, vq)
 }
 
@@ -104,6 +109,35 @@ fn transformers_learn_and_generation_is_deterministic() {
     }
     let manifest = std::fs::read_to_string(full.join("manifest.json")).unwrap();
     assert!(!manifest.contains("\"trained\""), "{manifest}");
+    // The packed folder carries the training data's licence and attribution.
+    assert!(std::fs::read_to_string(full.join("LICENSE")).unwrap().starts_with("Attribution-NonCommercial 4.0 International"));
+    assert!(std::fs::read_to_string(full.join("NOTICE.md")).unwrap().contains("Bandai Namco"));
+
+    // A tokenizer trained again (another seed) has other codes: the transformers trained on the
+    // first one are refused beside it, by `model pack` and by the trainers, with the reason.
+    let vq2 = root.path().join("vq2");
+    train_tokenizer(&dataset, &vq2, 9);
+    let refused = model.join("refused");
+    let o = maskcontrol(&[
+        "model",
+        "pack",
+        "--from",
+        path_str(&vq2),
+        "--from",
+        path_str(&model.join("mmm-run")),
+        "--from",
+        path_str(&model.join("full")),
+        "--out",
+        path_str(&refused),
+    ]);
+    assert_clean_failure(&o, "'mmm' was trained on tokenizer");
+    assert!(stderr(&o).contains("retrain"), "{}", stderr(&o));
+    assert!(!refused.exists(), "nothing written");
+    let retrain = transformer_config(root.path(), &dataset, &vq2, "mmm2", &model.join("full"), 60);
+    assert_clean_failure(
+        &maskcontrol(&["train", "mmm", "--config", path_str(&retrain), "--quiet"]),
+        "holds 'residual' trained on tokenizer",
+    );
 
     let encoder = text_encoder();
     let generate = |out: &Path, extra: &[&str]| {
@@ -145,6 +179,6 @@ fn transformers_learn_and_generation_is_deterministic() {
     assert_clean_failure(&generate(&c, &["--prompts", path_str(&bad)]), "caption#length");
     assert_clean_failure(
         &maskcontrol(&["generate", "--model", path_str(&dataset), "--text", "x", "--out", path_str(&c)]),
-        "no model folder",
+        "not a model folder",
     );
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use burn::tensor::Device;
 use common::*;
-use maskcontrol_train::model_dir::ModelDir;
+use maskcontrol_pipeline::ModelDir;
 
 fn prepared_dataset(root: &Path) -> PathBuf {
     prepare_clips(root, &TRAINING_CLIPS)

@@ -4,8 +4,7 @@ use anyhow::Result;
 use clap::Subcommand;
 use maskcontrol_data::humanml3d::Dataset;
 use maskcontrol_mmm::generate::GenerationConfig;
-use maskcontrol_train::generation::Generator;
-use maskcontrol_train::text_checks;
+use maskcontrol_pipeline::{text_checks, Generator};
 
 use crate::backend::{self, Backend};
 use crate::commands::vq::SplitArg;
@@ -15,8 +14,9 @@ pub enum Eval {
     /// Physical checks of text-following on captions of a split: walking moves the pelvis more
     /// than 1 m, waving / raising hands less than 0.3 m, a raised hand ends 0.2 m above the other.
     TextChecks {
-        #[arg(long, default_value = crate::commands::generate::DEFAULT_MODEL)]
-        model: PathBuf,
+        /// Model folder [default: $MASKCONTROL_HOME/models/cpu].
+        #[arg(long)]
+        model: Option<PathBuf>,
         /// HumanML3D-layout dataset with Bandai-Namco clip names.
         #[arg(long)]
         data: PathBuf,
@@ -39,13 +39,14 @@ pub enum Eval {
 pub fn run(cmd: Eval, backend: Option<Backend>) -> Result<()> {
     let Eval::TextChecks { model, data, split, per_category, seeds, text_encoder, json } = cmd;
     let device = backend::device(backend.unwrap_or(Backend::Cpu))?;
+    let model = super::model_dir(model)?;
     let dataset = Dataset::open(&data)?;
-    let cases = text_checks::select(&dataset, split.into(), per_category)?;
+    let encoder = super::text_encoder_dir(text_encoder)?;
+    let generator = Generator::load(&model, &encoder, &device)?;
+    let cases = text_checks::select(&dataset, split.into(), per_category, generator.lengths())?;
     if cases.is_empty() {
         anyhow::bail!("{}: no walk / wave / raise-hand clips in that split", data.display());
     }
-    let encoder = super::text_encoder_dir(text_encoder)?;
-    let generator = Generator::load(&model, &encoder, &device)?;
     let seeds: Vec<u64> = (0..seeds).map(|s| 1000 + s).collect();
     let report = text_checks::run(&generator, &dataset, &cases, &seeds, &GenerationConfig::default())?;
     println!("{:<55} {:>7} {:>10} {:>14}", "caption", "kind", "truth", "generated");

@@ -4,18 +4,16 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use maskcontrol_data::humanml3d::{write_features, write_joints, FPS};
 use maskcontrol_data::viewer;
-use maskcontrol_mmm::generate::{GenerationConfig, Sampling};
+use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::recover_from_ric;
-use maskcontrol_train::generation::Generator;
+use maskcontrol_pipeline::{Generator, Request};
 
 use crate::backend::{self, Backend};
 
-/// The model folder used when `--model` is not given.
-pub const DEFAULT_MODEL: &str = "models/cpu";
-
 #[derive(Args)]
 pub struct GenerateArgs {
-    /// Model folder (tokenizer, masked and residual transformers) [default: models/cpu].
+    /// Model folder (tokenizer, masked and residual transformers) [default:
+    /// $MASKCONTROL_HOME/models/cpu, MASKCONTROL_HOME defaulting to the repository this was built from].
     #[arg(long)]
     model: Option<PathBuf>,
     /// What the person does.
@@ -30,6 +28,8 @@ pub struct GenerateArgs {
     /// Motions per prompt.
     #[arg(long, default_value_t = 1)]
     repeats: usize,
+    /// Seed of each prompt's first motion; repeat r uses seed + r. A motion depends only on its
+    /// text, length and seed, not on the other prompts of the run.
     #[arg(long, default_value_t = 10107)]
     seed: u64,
     /// Unmasking steps.
@@ -43,26 +43,24 @@ pub struct GenerateArgs {
     res_cfg: f64,
     #[arg(long, default_value_t = 1.0)]
     temperature: f64,
-    /// Keep only the top (1 - ratio) of the codes before sampling (MoMask: 0.9).
+    /// Keep only the top (1 - ratio) of the codes before sampling [default: none for soft,
+    /// 0.9 for ids].
     #[arg(long)]
     topk: Option<f64>,
-    /// `soft` (MaskControl: soft embeddings, decode logits) or `ids` (MoMask: hard ids).
+    /// `soft`: MaskControl's sampler (Gumbel-softmax soft embeddings, decode from the logits,
+    /// argmax residual layers); `ids`: MoMask's (ids drawn from the top-k softmax at the
+    /// temperature, decode from ids, residual layers drawn from their top-k).
     #[arg(long, default_value = "soft")]
     sampling: String,
-    /// No Gumbel noise in sampling.
+    /// Soft sampling without Gumbel noise on the logits.
     #[arg(long)]
     no_gumbel: bool,
-    /// Sentence encoder folder [default: data/text-encoder/all-MiniLM-L6-v2].
+    /// Sentence encoder folder [default: $MASKCONTROL_HOME/data/text-encoder/all-MiniLM-L6-v2].
     #[arg(long)]
     text_encoder: Option<PathBuf>,
     /// Output folder: joints.npy, features.npy and motion.html per motion.
     #[arg(long)]
     out: PathBuf,
-}
-
-/// A length the models take: a multiple of 4 in 40..=196.
-pub fn legal_length(frames: usize) -> usize {
-    (((frames + 2) / 4) * 4).clamp(40, 196)
 }
 
 fn read_prompts(path: &Path) -> Result<Vec<(String, usize)>> {
@@ -87,54 +85,47 @@ fn read_prompts(path: &Path) -> Result<Vec<(String, usize)>> {
 }
 
 pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
-    let model = a.model.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_MODEL));
-    if !model.join("manifest.json").is_file() {
-        bail!("{}: no model folder there (train one, see README, or pass --model)", model.display());
-    }
-    let mut prompts = match (&a.text, &a.prompts) {
+    let model = super::model_dir(a.model.clone())?;
+    let prompts = match (&a.text, &a.prompts) {
         (Some(t), _) if !t.trim().is_empty() => vec![(t.trim().to_string(), a.length)],
         (Some(_), _) => bail!("--text must not be empty"),
         (None, Some(p)) => read_prompts(p)?,
         (None, None) => bail!("give --text or --prompts"),
     };
-    for (caption, frames) in prompts.iter_mut() {
-        let legal = legal_length(*frames);
-        if legal != *frames {
-            eprintln!("warning: length {frames} for \"{caption}\" rounded to {legal} frames (40..196, a multiple of 4)");
-            *frames = legal;
-        }
-    }
     if a.repeats == 0 || a.steps == 0 {
         bail!("--repeats and --steps must be at least 1");
     }
-    let sampling = match a.sampling.as_str() {
-        "soft" => Sampling::SoftEmbedding,
-        "ids" => Sampling::Ids,
+    let config = match a.sampling.as_str() {
+        "soft" => GenerationConfig { topk_ratio: a.topk, gumbel: !a.no_gumbel, ..GenerationConfig::default() },
+        "ids" => GenerationConfig { topk_ratio: Some(a.topk.unwrap_or(0.9)), ..GenerationConfig::momask() },
         other => bail!("--sampling must be soft or ids, not '{other}'"),
     };
-    let config = GenerationConfig {
-        steps: a.steps,
-        cond_scale: a.cfg,
-        res_cond_scale: a.res_cfg,
-        temperature: a.temperature,
-        topk_ratio: a.topk,
-        gumbel: !a.no_gumbel,
-        sampling,
-    };
+    let config = GenerationConfig { steps: a.steps, cond_scale: a.cfg, res_cond_scale: a.res_cfg, temperature: a.temperature, ..config };
     let device = backend::device(backend.unwrap_or(Backend::Cpu))?;
     let encoder = super::text_encoder_dir(a.text_encoder.clone())?;
     let start = std::time::Instant::now();
     let generator = Generator::load(&model, &encoder, &device)?;
-    let batch: Vec<(String, usize)> = prompts.iter().flat_map(|p| std::iter::repeat_n(p.clone(), a.repeats)).collect();
-    let motions = generator.generate(&batch, &config, a.seed)?;
+    let lengths = generator.lengths();
+    let mut requests = Vec::with_capacity(prompts.len() * a.repeats);
+    for (caption, frames) in &prompts {
+        let legal = lengths.nearest(*frames);
+        if legal != *frames {
+            eprintln!(
+                "warning: length {frames} for \"{caption}\" rounded to {legal} frames ({}..{}, a multiple of {})",
+                lengths.min_frames, lengths.max_frames, lengths.multiple
+            );
+        }
+        requests.extend((0..a.repeats as u64).map(|r| Request { text: caption.clone(), frames: legal, seed: a.seed + r }));
+    }
+    let motions = generator.generate(&requests, &config)?;
     let single = motions.len() == 1;
-    for (i, (features, (caption, _))) in motions.iter().zip(&batch).enumerate() {
+    for (i, (features, request)) in motions.iter().zip(&requests).enumerate() {
         let dir = if single { a.out.clone() } else { a.out.join(format!("{:03}-{}", i / a.repeats, i % a.repeats)) };
         let joints = recover_from_ric(features);
         write_features(&dir.join("features.npy"), features)?;
         write_joints(&dir.join("joints.npy"), &joints)?;
-        viewer::write(&dir.join("motion.html"), &joints, caption, FPS, &[])?;
-        maskcontrol_data::fsutil::write_text_atomic(&dir.join("prompt.txt"), &format!("{caption}#{}\n", features.len()))?;
+        viewer::write(&dir.join("motion.html"), &joints, &request.text, FPS, &[])?;
+        maskcontrol_data::fsutil::write_text_atomic(&dir.join("prompt.txt"), &format!("{}#{}\n", request.text, features.len()))?;
     }
     println!(
         "{} motion(s) in {:.1} s -> {} (open {} in a browser)",

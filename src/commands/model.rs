@@ -2,11 +2,13 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Subcommand;
-use maskcontrol_train::model_dir::{pack, ModelDir};
+use maskcontrol_pipeline::model_dir::{pack, upgrade, ModelDir};
 
 #[derive(Subcommand)]
 pub enum Model {
     /// Gather trained components (vq, mmm, residual) from run folders into one model folder.
+    /// Refused, writing nothing, when a transformer was trained on another tokenizer than the
+    /// one packed.
     Pack {
         /// Run or model folders. Each component comes from the (last) folder whose run trained
         /// it, with that run's config and log summary (`training/<component>.*`); a component
@@ -16,9 +18,16 @@ pub enum Model {
         #[arg(long)]
         out: PathBuf,
     },
-    /// What a model folder holds.
+    /// What a model folder holds; checks its weight hashes and that its transformers were
+    /// trained on its tokenizer.
     Info {
-        #[arg(long, default_value = crate::commands::generate::DEFAULT_MODEL)]
+        /// Model folder [default: $MASKCONTROL_HOME/models/cpu].
+        #[arg(long)]
+        model: Option<PathBuf>,
+    },
+    /// Rewrite a model folder of an older format in the current one (in place, atomically).
+    Upgrade {
+        #[arg(long)]
         model: PathBuf,
     },
 }
@@ -31,9 +40,21 @@ pub fn run(cmd: Model) -> Result<()> {
             println!("packed {} into {} ({:.1} MB)", packed.join(", "), out.display(), size as f64 / 1e6);
         }
         Model::Info { model } => {
+            let model = super::model_dir(model)?;
             let dir = ModelDir::open(&model)?;
             println!("{}", serde_json::to_string_pretty(&dir.manifest)?);
             println!("{:.1} MB on disk", walk_size(&model) as f64 / 1e6);
+            dir.verify_files()?;
+            dir.check_consistency()?;
+            println!("weights match their recorded hashes; the components agree on the tokenizer");
+        }
+        Model::Upgrade { model } => {
+            let device = crate::backend::device(crate::backend::Backend::Cpu)?;
+            if upgrade(&model, &device)? {
+                println!("{}: upgraded to format {}", model.display(), maskcontrol_pipeline::model_dir::FORMAT_VERSION);
+            } else {
+                println!("{}: already format {}", model.display(), maskcontrol_pipeline::model_dir::FORMAT_VERSION);
+            }
         }
     }
     Ok(())

@@ -23,6 +23,9 @@ pub enum Motion {
         /// Compare only the first N frames (e.g. features have one frame fewer than joints).
         #[arg(long)]
         frames: Option<usize>,
+        /// Fail (exit 1) when the largest absolute difference is above this.
+        #[arg(long)]
+        max_diff: Option<f64>,
     },
 }
 
@@ -136,12 +139,12 @@ pub fn run(cmd: Motion) -> Result<()> {
             viewer::write(&a.out, &joints, &title, a.fps, &[])?;
             println!("{} frames -> {} (open it in a browser)", joints.len(), a.out.display());
         }
-        Motion::Compare { a, b, frames } => compare(&a, &b, frames)?,
+        Motion::Compare { a, b, frames, max_diff } => compare(&a, &b, frames, max_diff)?,
     }
     Ok(())
 }
 
-fn compare(a: &Path, b: &Path, frames: Option<usize>) -> Result<()> {
+fn compare(a: &Path, b: &Path, frames: Option<usize>, max_diff: Option<f64>) -> Result<()> {
     let (x, y) = (npy::read(a)?, npy::read(b)?);
     if x.shape[1..] != y.shape[1..] {
         bail!("shapes differ: {} is {:?}, {} is {:?}", a.display(), x.shape, b.display(), y.shape);
@@ -179,6 +182,10 @@ fn compare(a: &Path, b: &Path, frames: Option<usize>) -> Result<()> {
             }
         }
         println!("  largest joint distance {worst:.3e} m");
+    }
+    // NaN differences fail too.
+    if let Some(limit) = max_diff.filter(|l| max.is_nan() || max > *l) {
+        bail!("{} and {} differ by up to {max:.3e}, more than --max-diff {limit:e}", a.display(), b.display());
     }
     Ok(())
 }

@@ -2,7 +2,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 use clap::Subcommand;
-use maskcontrol_train::text::TextEncoder;
+use maskcontrol_pipeline::text::TextEncoder;
 
 use crate::backend::{self, Backend};
 
@@ -16,7 +16,7 @@ pub enum Text {
         #[arg(long)]
         out: PathBuf,
         /// Encoder folder (config.json, model.safetensors, tokenizer.json) [default:
-        /// data/text-encoder/all-MiniLM-L6-v2, or $MASKCONTROL_TEXT_ENCODER].
+        /// $MASKCONTROL_TEXT_ENCODER, else $MASKCONTROL_HOME/data/text-encoder/all-MiniLM-L6-v2].
         #[arg(long)]
         model_dir: Option<PathBuf>,
     },

@@ -3,11 +3,12 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Subcommand;
 use maskcontrol_data::humanml3d::{read_features, write_features, write_joints, Dataset, Split};
+use maskcontrol_eval::reconstruction::mpjpe_mm;
 use maskcontrol_motion::recover_from_ric;
+use maskcontrol_pipeline::reconstruct::reconstruct;
+use maskcontrol_pipeline::ModelDir;
 use maskcontrol_train::data::MotionSet;
-use maskcontrol_train::metrics::mpjpe_mm;
-use maskcontrol_train::model_dir::ModelDir;
-use maskcontrol_train::vq::{evaluate, reconstruct};
+use maskcontrol_train::vq::evaluate;
 
 use crate::backend::{self, Backend};
 
@@ -15,9 +16,9 @@ use crate::backend::{self, Backend};
 pub enum Vq {
     /// Encode a motion into tokens and decode it back; prints the MPJPE against the input.
     Reconstruct {
-        /// Model folder (from `maskcontrol train vq`) [default: models/cpu].
-        #[arg(long, default_value = crate::commands::generate::DEFAULT_MODEL)]
-        model: PathBuf,
+        /// Model folder (from `maskcontrol train vq`) [default: $MASKCONTROL_HOME/models/cpu].
+        #[arg(long)]
+        model: Option<PathBuf>,
         /// Raw features (frames x 263), as in new_joint_vecs/.
         #[arg(long)]
         features: PathBuf,
@@ -30,9 +31,9 @@ pub enum Vq {
     },
     /// MPJPE and codebook usage of the tokenizer on a dataset split.
     Eval {
-        /// Model folder [default: models/cpu].
-        #[arg(long, default_value = crate::commands::generate::DEFAULT_MODEL)]
-        model: PathBuf,
+        /// Model folder [default: $MASKCONTROL_HOME/models/cpu].
+        #[arg(long)]
+        model: Option<PathBuf>,
         /// HumanML3D-layout dataset folder.
         #[arg(long)]
         data: PathBuf,
@@ -70,7 +71,7 @@ pub fn run(cmd: Vq, backend: Option<Backend>) -> Result<()> {
     let device = backend::device(backend.unwrap_or(Backend::Cpu))?;
     match cmd {
         Vq::Reconstruct { model, features, out, features_out } => {
-            let dir = ModelDir::open(&model)?;
+            let dir = ModelDir::open(super::model_dir(model)?)?;
             let vq = dir.load_vq(&device)?;
             let normalizer = dir.normalizer()?;
             let input = read_features(&features)?;
@@ -91,7 +92,7 @@ pub fn run(cmd: Vq, backend: Option<Backend>) -> Result<()> {
             );
         }
         Vq::Eval { model, data, split, json, per_motion } => {
-            let dir = ModelDir::open(&model)?;
+            let dir = ModelDir::open(super::model_dir(model)?)?;
             let vq = dir.load_vq(&device)?;
             let normalizer = dir.normalizer()?;
             let dataset = Dataset::open(&data)?;

@@ -6,23 +6,22 @@
 //! - [`rng`]: per-iteration random streams, so that a resumed run draws what an uninterrupted
 //!   one would;
 //! - [`data`]: random windows of normalised motions from a HumanML3D-layout dataset;
-//! - [`checkpoint`]: safetensors weights with shape checks, optimiser state, atomic checkpoints;
-//! - [`model_dir`]: the model folder (manifest, configs, weights, normalisation);
-//! - [`metrics`]: MPJPE, codebook usage and perplexity;
-//! - [`vq`]: the RVQ-VAE training loop and its evaluation.
+//! - [`checkpoint`]: optimiser state and atomic checkpoints (weights through
+//!   `maskcontrol_pipeline::weights`);
+//! - [`harness`]: the training loop every model shares;
+//! - [`vq`]: the RVQ-VAE training loop and its evaluation;
+//! - [`t2m`], [`transformers`]: text-motion samples and the two transformers' training loops.
+//!
+//! Model folders, weight loading, the text encoder and generation live in
+//! `maskcontrol-pipeline`, which this crate builds on.
 
 pub mod checkpoint;
 pub mod config;
 pub mod data;
-pub mod generation;
 pub mod harness;
-pub mod metrics;
-pub mod model_dir;
 pub mod rng;
 pub mod schedule;
 pub mod t2m;
-pub mod text;
-pub mod text_checks;
 pub mod transformers;
 pub mod vq;
 
@@ -31,6 +30,8 @@ pub mod vq;
 pub enum TrainError {
     #[error(transparent)]
     Data(#[from] maskcontrol_data::DataError),
+    #[error(transparent)]
+    Pipeline(#[from] maskcontrol_pipeline::PipelineError),
     #[error("{0}")]
     Config(String),
     #[error("{0}")]

@@ -19,8 +19,9 @@ use maskcontrol_rvq::RvqVae;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-use crate::text::TextEncoder;
 use crate::{Result, TrainError};
+use maskcontrol_pipeline::tensors::ints;
+use maskcontrol_pipeline::text::TextEncoder;
 
 /// One training sample: a motion's tokens and the captions that describe it.
 #[derive(Clone, Debug)]
@@ -97,7 +98,7 @@ impl TextMotion {
                 }
                 let f = normalizer.normalize(&Features { frames: frames[..usable].to_vec() });
                 let x = Tensor::<3>::from_data(TensorData::new(f.to_flat(), [1, usable, FEATURE_DIM]), device);
-                let ids = crate::vq::ints(vq.encode(x).into_data())?;
+                let ids = ints(vq.encode(x))?;
                 let layers = vq.num_quantizers();
                 samples.push(Sample {
                     id: name,

@@ -15,10 +15,14 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{self, OptimSection, RunSection};
 use crate::harness::{self, RunOptions, Step, Task, TrainSummary};
-use crate::model_dir::{copy_component, write_component, ModelDir};
+use maskcontrol_pipeline::model_dir::{
+    check_destination, copy_component, set_text_encoder, write_component, Component, ModelDir, TokenizerRef,
+};
+use maskcontrol_pipeline::text::TextEncoder;
+use maskcontrol_pipeline::LengthRule;
+
 use crate::rng::{generator, Stream};
 use crate::t2m::{Batch, TextMotion};
-use crate::text::TextEncoder;
 use crate::{Result, TrainError};
 
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
@@ -28,23 +32,26 @@ pub struct T2mData {
     pub dataset: PathBuf,
     /// Model folder of the trained tokenizer (frozen).
     pub vq: PathBuf,
-    /// Sentence encoder folder (frozen) [default: data/text-encoder/all-MiniLM-L6-v2].
+    /// Sentence encoder folder (frozen) [default: `$MASKCONTROL_HOME`'s
+    /// data/text-encoder/all-MiniLM-L6-v2].
     #[serde(default)]
     pub text_encoder: Option<PathBuf>,
     pub batch_size: usize,
     /// Motions (or tagged sub-motions) shorter than this are skipped (HumanML3D: 40).
-    #[serde(default = "forty")]
+    #[serde(default = "min_frames")]
     pub min_frames: usize,
+    /// And longer than this (HumanML3D: 196, the generation canvas).
     #[serde(default = "max_frames")]
     pub max_frames: usize,
 }
 
-fn forty() -> usize {
-    40
+// The length rule's bounds do not depend on the tokenizer's down-sampling.
+fn min_frames() -> usize {
+    LengthRule::humanml3d(1).min_frames
 }
 
 fn max_frames() -> usize {
-    196
+    LengthRule::humanml3d(1).max_frames
 }
 
 #[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
@@ -84,14 +91,26 @@ struct Shared {
     train: TextMotion,
     val: Option<TextMotion>,
     text_encoder: String,
+    /// The frozen tokenizer, as the model folder records it.
+    tokenizer: TokenizerRef,
 }
 
 impl Shared {
-    fn load(config: &T2mTrainConfig, text_dim_expected: usize, device: &Device) -> Result<Self> {
+    /// `name`: the component being trained; `codes`: how many codes it reads or predicts.
+    fn load(config: &T2mTrainConfig, name: &str, codes: usize, text_dim_expected: usize, device: &Device) -> Result<Self> {
         let vq_dir = ModelDir::open(&config.data.vq)?;
+        let tokenizer = vq_dir.tokenizer_ref()?;
+        if tokenizer.codes != codes {
+            return Err(TrainError::Config(format!(
+                "[model] num_codes is {codes}, but the tokenizer in {} has {} codes",
+                config.data.vq.display(),
+                tokenizer.codes
+            )));
+        }
+        check_destination(&config.run.out, name, &tokenizer)?;
         let normalizer = vq_dir.normalizer()?;
         let vq = vq_dir.load_vq(device)?;
-        let encoder_dir = config.data.text_encoder.clone().unwrap_or_else(crate::text::default_dir);
+        let encoder_dir = config.data.text_encoder.clone().unwrap_or_else(maskcontrol_pipeline::home::default_text_encoder);
         let encoder = TextEncoder::load(&encoder_dir, &device.clone().inner())?;
         if encoder.dim() != text_dim_expected {
             return Err(TrainError::Config(format!(
@@ -107,7 +126,7 @@ impl Shared {
         let (lo, hi) = (config.data.min_frames, config.data.max_frames);
         let train = TextMotion::load(&dataset, Split::Train, &normalizer, &vq, &encoder, lo, hi, Some(&cache.join("train")), &inner)?;
         let val = TextMotion::load(&dataset, Split::Val, &normalizer, &vq, &encoder, lo, hi, Some(&cache.join("val")), &inner).ok();
-        Ok(Self { config: config.clone(), normalizer, train, val, text_encoder: encoder.name })
+        Ok(Self { config: config.clone(), normalizer, train, val, text_encoder: encoder.name, tokenizer })
     }
 
     /// Text embeddings with classifier-free-guidance dropout: each sample's text is zeroed
@@ -118,10 +137,10 @@ impl Shared {
         batch.text_tensor(self.train.dim, device) * keep
     }
 
-    fn save<C: Serialize, M: burn::store::ModuleSnapshot>(&self, out: &Path, name: &str, config: &C, model: &M) -> Result<()> {
+    fn save<C: Component>(&self, out: &Path, config: &C::Config, model: &C) -> Result<()> {
         copy_component(&self.config.data.vq, out, "vq")?;
-        write_component(out, name, config, model, &self.normalizer, Some(&self.config.data.dataset.to_string_lossy()))?;
-        crate::model_dir::set_text_encoder(out, &self.text_encoder, self.train.dim)
+        write_component(out, config, model, &self.normalizer, Some(&self.config.data.dataset), Some(self.tokenizer.clone()))?;
+        Ok(set_text_encoder(out, &self.text_encoder, self.train.dim)?)
     }
 }
 
@@ -149,7 +168,7 @@ pub const RESIDUAL_PRESETS: fn() -> Vec<(&'static str, ResidualTransformerConfig
 impl MmmTask {
     pub fn new(config: &T2mTrainConfig, device: &Device) -> Result<Self> {
         let model_config: MaskTransformerConfig = config::model_from_section(&config.model, &MMM_PRESETS())?;
-        let shared = Shared::load(config, model_config.text_dim, device)?;
+        let shared = Shared::load(config, MaskTransformer::NAME, model_config.num_codes, model_config.text_dim, device)?;
         Ok(Self { shared, model_config })
     }
 
@@ -208,7 +227,7 @@ impl Task for MmmTask {
     }
 
     fn save(&self, out: &Path, model: &MaskTransformer) -> Result<()> {
-        self.shared.save(out, "mmm", &self.model_config, model)
+        self.shared.save(out, &self.model_config, model)
     }
 }
 
@@ -221,7 +240,7 @@ pub struct ResidualTask {
 impl ResidualTask {
     pub fn new(config: &T2mTrainConfig, device: &Device) -> Result<Self> {
         let model_config: ResidualTransformerConfig = config::model_from_section(&config.model, &RESIDUAL_PRESETS())?;
-        let shared = Shared::load(config, model_config.text_dim, device)?;
+        let shared = Shared::load(config, ResidualTransformer::NAME, model_config.num_codes, model_config.text_dim, device)?;
         if shared.train.layers != model_config.num_quantizers {
             return Err(TrainError::Config(format!(
                 "[model] num_quantizers is {} but the tokenizer has {} layers",
@@ -309,7 +328,7 @@ impl Task for ResidualTask {
     }
 
     fn save(&self, out: &Path, model: &ResidualTransformer) -> Result<()> {
-        self.shared.save(out, "residual", &self.model_config, model)
+        self.shared.save(out, &self.model_config, model)
     }
 }
 

@@ -15,10 +15,11 @@ use serde::{Deserialize, Serialize};
 use crate::config::{self, DataSection, OptimSection, RunSection};
 use crate::data::{LengthGroups, MotionSet};
 use crate::harness::{self, RunOptions, Step, Task, TrainSummary};
-use crate::metrics::{mpjpe_mm, root_aligned_mpjpe_mm, CodebookUsage};
-use crate::model_dir::{write_component, ModelDir};
 use crate::rng::{generator, Stream};
 use crate::{Result, TrainError};
+use maskcontrol_eval::reconstruction::{mpjpe_mm, root_aligned_mpjpe_mm, CodebookUsage};
+use maskcontrol_pipeline::model_dir::{write_component, ModelDir};
+use maskcontrol_pipeline::tensors::{floats, ints};
 
 pub const PRESETS: fn() -> Vec<(&'static str, RvqVaeConfig)> =
     || vec![("paper", RvqVaeConfig::paper()), ("cpu", RvqVaeConfig::cpu()), ("tiny", RvqVaeConfig::tiny())];
@@ -226,33 +227,8 @@ fn path_length(joints: &maskcontrol_motion::Joints) -> f64 {
     joints.frames.windows(2).map(|w| ground_distance(w[0][0], w[1][0])).sum()
 }
 
-/// A tensor's values as f32 (whatever its float type).
-pub fn floats(data: TensorData) -> Result<Vec<f32>> {
-    data.convert::<f32>().try_into_vec::<f32>().map_err(|e| TrainError::Checkpoint(format!("cannot read tensor values: {e:?}")))
-}
-
-/// A tensor's values as i64 (whatever its int type).
-pub fn ints(data: TensorData) -> Result<Vec<i64>> {
-    data.convert::<i64>().try_into_vec::<i64>().map_err(|e| TrainError::Checkpoint(format!("cannot read tensor values: {e:?}")))
-}
-
 fn batch_tensor(data: Vec<f32>, batch: usize, frames: usize, device: &Device) -> Tensor<3> {
     Tensor::from_data(TensorData::new(data, [batch, frames, FEATURE_DIM]), device)
-}
-
-/// Reconstruct raw (un-normalised) features through the tokenizer: encode, quantize with every
-/// layer, decode. The motion is cropped to a multiple of 4 frames.
-pub fn reconstruct(model: &RvqVae, normalizer: &Normalizer, features: &Features, device: &Device) -> Result<Features> {
-    let frames = features.len() / model.downsampling() * model.downsampling();
-    if frames == 0 {
-        return Err(TrainError::Config(format!("a motion of {} frames is too short to tokenize", features.len())));
-    }
-    let cropped = Features { frames: features.frames[..frames].to_vec() };
-    let x = batch_tensor(normalizer.normalize(&cropped).to_flat(), 1, frames, device);
-    let y = model.decode_ids(model.encode(x));
-    let values = floats(y.into_data())?;
-    let out = Features::from_flat(&values).map_err(|e| TrainError::Checkpoint(e.to_string()))?;
-    Ok(normalizer.denormalize(&out))
 }
 
 /// MPJPE and codebook usage over `set` (normalised motions), in inference mode.
@@ -272,13 +248,13 @@ pub fn evaluate(model: &RvqVae, set: &MotionSet, normalizer: &Normalizer, reset_
         let x = batch_tensor(motion[..frames * FEATURE_DIM].to_vec(), 1, frames, device);
         let latent = model.encode_latent(x);
         let ids = model.quantize(latent.clone());
-        let id_values = ints(ids.clone().into_data())?;
+        let id_values = ints(ids.clone())?;
         for token in id_values.chunks(layers) {
             for (l, id) in token.iter().enumerate() {
                 counts[l][*id as usize] += 1;
             }
         }
-        let y = floats(model.decode_ids(ids).into_data())?;
+        let y = floats(model.decode_ids(ids))?;
         let to_features = |v: &[f32]| -> Result<Features> {
             let f = Features::from_flat(v).map_err(|e| TrainError::Checkpoint(e.to_string()))?;
             Ok(normalizer.denormalize(&f))
@@ -307,7 +283,7 @@ pub fn evaluate(model: &RvqVae, set: &MotionSet, normalizer: &Normalizer, reset_
         };
         true_root_sum += with_true(4);
         true_heading_sum += with_true(1);
-        let unquantized = to_features(&floats(model.decode_latent(latent).into_data())?)?;
+        let unquantized = to_features(&floats(model.decode_latent(latent))?)?;
         unquantized_sum += mpjpe_mm(&recover_from_ric(&unquantized), &target) * frames as f64;
         frames_sum += frames;
     }
@@ -327,7 +303,7 @@ pub fn evaluate(model: &RvqVae, set: &MotionSet, normalizer: &Normalizer, reset_
 
 /// Fraction of a layer's codes whose EMA count is below the reset threshold.
 fn dead_code_fraction(model: &RvqVae, layer: usize, threshold: f64) -> f64 {
-    let counts = floats(model.code_counts(layer).into_data()).unwrap_or_default();
+    let counts = floats(model.code_counts(layer)).unwrap_or_default();
     counts.iter().filter(|c| (**c as f64) < threshold).count() as f64 / counts.len().max(1) as f64
 }
 
@@ -382,7 +358,7 @@ fn inference_codes(model: &RvqVae, set: &MotionSet, device: &Device) -> Result<V
         .iter()
         .map(|motion| {
             let frames = motion.len() / FEATURE_DIM / down * down;
-            ints(model.encode(batch_tensor(motion[..frames * FEATURE_DIM].to_vec(), 1, frames, device)).into_data())
+            Ok(ints(model.encode(batch_tensor(motion[..frames * FEATURE_DIM].to_vec(), 1, frames, device)))?)
         })
         .collect()
 }
@@ -511,7 +487,7 @@ impl Task for VqTask {
 
     fn init(&self, device: &Device) -> Result<RvqVae> {
         match &self.config.finetune {
-            Some(f) => ModelDir::open(&f.from)?.load_vq_as(&self.model_config, device),
+            Some(f) => Ok(ModelDir::open(&f.from)?.load_as::<RvqVae>(&self.model_config, device)?),
             None => Ok(self.model_config.init(device)),
         }
     }
@@ -546,8 +522,7 @@ impl Task for VqTask {
     }
 
     fn save(&self, out: &Path, model: &RvqVae) -> Result<()> {
-        let dataset = self.config.data.dataset.to_string_lossy();
-        write_component(out, "vq", &self.model_config, model, &self.normalizer, Some(&dataset))
+        Ok(write_component(out, &self.model_config, model, &self.normalizer, Some(&self.config.data.dataset), None)?)
     }
 }
 

@@ -19,6 +19,10 @@ Cite: Kobayashi, Liao, Inoue, Yojima, Takahashi, \"Motion Capture Dataset for Pr
 AI-based Motion Editing and Stylization\", arXiv:2306.08861, 2023.
 ";
 
+/// The legal code of CC BY-NC 4.0, the licence of the Bandai-Namco data, written beside every
+/// dataset and model derived from it.
+pub const LICENSE_TEXT: &str = include_str!("../assets/CC-BY-NC-4.0.txt");
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct ClipSource {
     pub path: PathBuf,

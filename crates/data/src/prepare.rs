@@ -359,9 +359,8 @@ fn finish(input: &Path, dir: &Path, options: &PrepareOptions, report: &PrepareRe
     );
     if options.map.name == "bandai-namco" {
         notice.push_str(ATTRIBUTION);
-        if let Some(license) = find_file(input, "LICENSE") {
-            std::fs::copy(&license, dir.join("LICENSE")).map_err(|e| DataError::file(&license, format!("cannot copy: {e}")))?;
-        }
+        // The data's licence travels with everything derived from it.
+        write_text_atomic(&dir.join("LICENSE"), crate::bandai::LICENSE_TEXT)?;
     }
     write_text_atomic(&dir.join("NOTICE.md"), &notice)?;
     let summary = serde_json::json!({
@@ -378,21 +377,6 @@ fn finish(input: &Path, dir: &Path, options: &PrepareOptions, report: &PrepareRe
         "report": report,
     });
     write_text_atomic(&dir.join("prepare.json"), &serde_json::to_string_pretty(&summary).expect("json"))
-}
-
-fn find_file(dir: &Path, name: &str) -> Option<PathBuf> {
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for entry in std::fs::read_dir(&d).ok()?.flatten() {
-            let p = entry.path();
-            if p.is_dir() {
-                stack.push(p);
-            } else if p.file_name().is_some_and(|n| n == name) {
-                return Some(p);
-            }
-        }
-    }
-    None
 }
 
 /// Move the finished staging folder into place, replacing an old output only at the end.

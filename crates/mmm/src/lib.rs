@@ -9,7 +9,10 @@
 //!   the embeddings of layers `< q`, with input and output tables shared across layers.
 //! - [`masking`]: the training-time corruption (cosine ratio, BERT-style 10 % random / 88 % mask)
 //!   and the cross-entropy;
-//! - [`generate`]: iterative unmasking with classifier-free guidance, then the residual layers.
+//! - [`generate`]: iterative unmasking with classifier-free guidance on a fixed canvas, generic
+//!   over the model ([`generate::MaskedModel`]) with a per-step hook, then the residual layers;
+//! - [`noise`]: one seeded random stream per sample;
+//! - [`nn`]: the trunk both transformers share, guidance, and the regularizer's injections.
 //!
 //! Token ids: codes `0..num_codes`, then `mask_id = num_codes`, `pad_id = num_codes + 1` for
 //! the base model; the residual model has only `pad_id = num_codes`.
@@ -18,9 +21,12 @@ pub mod config;
 pub mod generate;
 pub mod masking;
 pub mod nn;
+pub mod noise;
 pub mod residual;
 pub mod transformer;
 
 pub use config::{MaskTransformerConfig, ResidualTransformerConfig};
+pub use nn::Injections;
+pub use noise::SampleRngs;
 pub use residual::ResidualTransformer;
 pub use transformer::MaskTransformer;

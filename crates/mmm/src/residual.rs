@@ -2,12 +2,11 @@
 //! codes of quantizer layer `q` from the summed embeddings of layers `0..q`.
 
 use burn::module::Param;
-use burn::nn::transformer::{TransformerEncoder, TransformerEncoderInput};
-use burn::nn::{Dropout, DropoutConfig, Linear};
+use burn::nn::Linear;
 use burn::prelude::*;
 use burn::tensor::Distribution;
 
-use crate::nn::{guided, linear, sinusoidal_positions, trunk, OutputHead};
+use crate::nn::{guided, linear, with_prefix, Injections, Trunk, TrunkSizes};
 use crate::ResidualTransformerConfig;
 
 #[derive(Module, Debug)]
@@ -20,14 +19,9 @@ pub struct ResidualTransformer {
     /// Classifier of the last layer, `[1, num_codes + 1, code_dim]`.
     output_last: Param<Tensor<3>>,
     quant_emb: Linear,
-    input_process: Linear,
-    cond_emb: Linear,
-    pos_dropout: Dropout,
-    encoder: TransformerEncoder,
-    head: OutputHead,
+    trunk: Trunk,
     num_codes: usize,
     num_quantizers: usize,
-    latent_dim: usize,
 }
 
 impl ResidualTransformerConfig {
@@ -35,19 +29,25 @@ impl ResidualTransformerConfig {
         assert!(self.num_quantizers >= 3, "the residual transformer needs at least 3 quantizer layers");
         let table =
             |n: usize| Param::from_tensor(Tensor::random([n, self.num_codes + 1, self.code_dim], Distribution::Normal(0.0, 0.02), device));
+        let sizes = TrunkSizes {
+            code_dim: self.code_dim,
+            latent_dim: self.latent_dim,
+            text_dim: self.text_dim,
+            ff_size: self.ff_size,
+            num_heads: self.num_heads,
+            num_layers: self.num_layers,
+            dropout: self.dropout,
+            // The head's output is matched against the layer's classifier table (code_dim wide).
+            head_out: self.code_dim,
+        };
         ResidualTransformer {
             token_embed_first: table(1),
             shared: table(self.num_quantizers - 2),
             output_last: table(1),
             quant_emb: linear(self.num_quantizers, self.latent_dim, device),
-            input_process: linear(self.code_dim, self.latent_dim, device),
-            cond_emb: linear(self.text_dim, self.latent_dim, device),
-            pos_dropout: DropoutConfig::new(self.dropout).init(),
-            encoder: trunk(self.latent_dim, self.ff_size, self.num_heads, self.num_layers, self.dropout, device),
-            head: OutputHead::new(self.latent_dim, self.code_dim, device),
+            trunk: Trunk::new(sizes, device),
             num_codes: self.num_codes,
             num_quantizers: self.num_quantizers,
-            latent_dim: self.latent_dim,
         }
     }
 }
@@ -84,22 +84,17 @@ impl ResidualTransformer {
     }
 
     /// Encoded features `[b, n, code_dim]` for the history `[b, n, code_dim]` of layers below
-    /// `layers[k]` (per sample, 1..num_quantizers-1).
+    /// `layers[k]` (per sample, 1..num_quantizers-1). The sequence is `[text, layer token,
+    /// tokens...]`, the layer token `quant_emb(one_hot(q))`.
     fn features(&self, history: Tensor<3>, layers: &[usize], text: Tensor<2>, padding: Tensor<2, Bool>) -> Tensor<3> {
-        let [b, n, _] = history.dims();
+        let b = history.dims()[0];
         let device = history.device();
-        let h = self.input_process.forward(history) + sinusoidal_positions(n, self.latent_dim, &device).unsqueeze_dim::<3>(0);
-        let h = self.pos_dropout.forward(h);
-        let cond = self.cond_emb.forward(text).reshape([b, 1, self.latent_dim]);
         let onehot: Vec<f32> = layers.iter().flat_map(|q| (0..self.num_quantizers).map(move |k| if k == *q { 1.0 } else { 0.0 })).collect();
         let onehot = Tensor::<2>::from_data(burn::tensor::TensorData::new(onehot, [b, self.num_quantizers]), &device);
-        let quant = self.quant_emb.forward(onehot).reshape([b, 1, self.latent_dim]);
-        let x = Tensor::cat(vec![cond, quant, h], 1);
-        let special = Tensor::<2, Int>::zeros([b, 2], &device).bool();
-        let mask = Tensor::cat(vec![special, padding], 1);
-        let out = self.encoder.forward(TransformerEncoderInput::new(x).mask_pad(mask));
-        let [_, n2, d] = out.dims();
-        self.head.forward(out.slice([0..b, 2..n2, 0..d]))
+        let quant = self.quant_emb.forward(onehot).reshape([b, 1, self.trunk.latent_dim()]);
+        let x = self.trunk.input_sequence(history, text, Some(quant));
+        let h = self.trunk.encode(x, with_prefix(padding, 2), &Injections::none());
+        self.trunk.head(h, 2)
     }
 
     /// Logits `[b, n, num_codes + 1]` of layer `layers[k]` for each sample `k`.

@@ -1,39 +1,38 @@
 //! The masked transformer over base-layer tokens (MoMask's `MaskTransformer`).
 
-use burn::nn::transformer::{TransformerEncoder, TransformerEncoderInput};
-use burn::nn::{Dropout, DropoutConfig, Embedding, EmbeddingConfig, Initializer, Linear};
+use burn::nn::{Embedding, EmbeddingConfig, Initializer};
 use burn::prelude::*;
 
-use crate::nn::{guided, linear, sinusoidal_positions, trunk, OutputHead};
+use crate::nn::{guided, with_prefix, Injections, Trunk, TrunkSizes};
 use crate::MaskTransformerConfig;
 
 #[derive(Module, Debug)]
 pub struct MaskTransformer {
     /// `[num_codes + 2, code_dim]`: codes, then the mask and pad tokens. Not the tokenizer's
-    /// codebook: this is the transformer's own input space.
+    /// codebook: this is the transformer's own input space (reference §9 item 3).
     token_emb: Embedding,
-    input_process: Linear,
-    cond_emb: Linear,
-    pos_dropout: Dropout,
-    encoder: TransformerEncoder,
-    head: OutputHead,
+    trunk: Trunk,
     num_codes: usize,
-    latent_dim: usize,
 }
 
 impl MaskTransformerConfig {
     pub fn init(&self, device: &Device) -> MaskTransformer {
+        let sizes = TrunkSizes {
+            code_dim: self.code_dim,
+            latent_dim: self.latent_dim,
+            text_dim: self.text_dim,
+            ff_size: self.ff_size,
+            num_heads: self.num_heads,
+            num_layers: self.num_layers,
+            dropout: self.dropout,
+            head_out: self.num_codes,
+        };
         MaskTransformer {
             token_emb: EmbeddingConfig::new(self.num_codes + 2, self.code_dim)
                 .with_initializer(Initializer::Normal { mean: 0.0, std: 0.02 })
                 .init(device),
-            input_process: linear(self.code_dim, self.latent_dim, device),
-            cond_emb: linear(self.text_dim, self.latent_dim, device),
-            pos_dropout: DropoutConfig::new(self.dropout).init(),
-            encoder: trunk(self.latent_dim, self.ff_size, self.num_heads, self.num_layers, self.dropout, device),
-            head: OutputHead::new(self.latent_dim, self.num_codes, device),
+            trunk: Trunk::new(sizes, device),
             num_codes: self.num_codes,
-            latent_dim: self.latent_dim,
         }
     }
 }
@@ -68,52 +67,52 @@ impl MaskTransformer {
         self.token_emb.weight.val().narrow(0, id, 1).reshape([d])
     }
 
+    pub fn trunk(&self) -> &Trunk {
+        &self.trunk
+    }
+
     /// The transformer's input sequence: the text token, then the projected token embeddings
     /// with sinusoidal positions. `[b, 1 + n, latent]`.
     pub fn input_sequence(&self, embeddings: Tensor<3>, text: Tensor<2>) -> Tensor<3> {
-        let [b, n, _] = embeddings.dims();
-        let device = embeddings.device();
-        let h = self.input_process.forward(embeddings) + sinusoidal_positions(n, self.latent_dim, &device).unsqueeze_dim::<3>(0);
-        let h = self.pos_dropout.forward(h);
-        let cond = self.cond_emb.forward(text).reshape([b, 1, self.latent_dim]);
-        Tensor::cat(vec![cond, h], 1)
+        self.trunk.input_sequence(embeddings, text, None)
     }
 
     /// The key-padding mask of [`Self::input_sequence`]: the text token is never padding.
     pub fn sequence_padding(padding: Tensor<2, Bool>) -> Tensor<2, Bool> {
-        let [b, _] = padding.dims();
-        let cond = Tensor::<2, Int>::zeros([b, 1], &padding.device()).bool();
-        Tensor::cat(vec![cond, padding], 1)
-    }
-
-    /// The encoder layers (the regularizer runs them one at a time).
-    pub fn encoder(&self) -> &TransformerEncoder {
-        &self.encoder
-    }
-
-    /// Logits `[b, n, num_codes]` from an encoded sequence `[b, 1 + n, latent]` (position 0,
-    /// the text token, is dropped).
-    pub fn logits_from_sequence(&self, h: Tensor<3>) -> Tensor<3> {
-        let [b, n1, d] = h.dims();
-        self.head.forward(h.slice([0..b, 1..n1, 0..d]))
+        with_prefix(padding, 1)
     }
 
     /// Logits `[b, n, num_codes]` for input embeddings `[b, n, code_dim]`, text embeddings
-    /// `[b, text_dim]` (zeros = unconditional) and a padding mask `[b, n]` (true = pad).
-    pub fn forward_embeddings(&self, embeddings: Tensor<3>, text: Tensor<2>, padding: Tensor<2, Bool>) -> Tensor<3> {
+    /// `[b, text_dim]` (zeros = unconditional) and a padding mask `[b, n]` (true = pad), with
+    /// `injections` added to the sequence `[b, 1 + n, latent]` before and after the layers.
+    pub fn forward_injected(&self, embeddings: Tensor<3>, text: Tensor<2>, padding: Tensor<2, Bool>, injections: &Injections) -> Tensor<3> {
         let x = self.input_sequence(embeddings, text);
-        let h = self.encoder.forward(TransformerEncoderInput::new(x).mask_pad(Self::sequence_padding(padding)));
-        self.logits_from_sequence(h)
+        let h = self.trunk.encode(x, Self::sequence_padding(padding), injections);
+        self.trunk.head(h, 1)
+    }
+
+    /// Logits `[b, n, num_codes]` without injections.
+    pub fn forward_embeddings(&self, embeddings: Tensor<3>, text: Tensor<2>, padding: Tensor<2, Bool>) -> Tensor<3> {
+        self.forward_injected(embeddings, text, padding, &Injections::none())
     }
 
     pub fn forward_ids(&self, ids: Tensor<2, Int>, text: Tensor<2>, padding: Tensor<2, Bool>) -> Tensor<3> {
         self.forward_embeddings(self.embed_ids(ids), text, padding)
     }
 
-    /// Classifier-free guidance: `l_u + s (l_c - l_u)`, both passes in one batch.
-    pub fn forward_guided(&self, embeddings: Tensor<3>, text: Tensor<2>, padding: Tensor<2, Bool>, scale: f64) -> Tensor<3> {
+    /// Classifier-free guidance: `l_u + s (l_c - l_u)`, both passes in one batch, the same
+    /// injections in both (the regularizer steers the unconditional pass too, reference §5.1).
+    pub fn forward_guided(
+        &self,
+        embeddings: Tensor<3>,
+        text: Tensor<2>,
+        padding: Tensor<2, Bool>,
+        scale: f64,
+        injections: &Injections,
+    ) -> Tensor<3> {
         guided(text, scale, |text, times| {
-            self.forward_embeddings(Tensor::cat(vec![embeddings.clone(); times], 0), text, Tensor::cat(vec![padding.clone(); times], 0))
+            let repeat = |t: &Tensor<3>| Tensor::cat(vec![t.clone(); times], 0);
+            self.forward_injected(repeat(&embeddings), text, Tensor::cat(vec![padding.clone(); times], 0), &injections.repeat_batch(times))
         })
     }
 }
@@ -121,6 +120,7 @@ impl MaskTransformer {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Injections;
 
     #[test]
     fn shapes_and_padding_independence() {
@@ -139,9 +139,36 @@ mod tests {
         let b = again.slice([0..1, 0..3, 0..config.num_codes]).into_data().convert::<f32>().try_into_vec::<f32>().unwrap();
         assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-5));
         // Guidance with scale 1 is the conditional pass.
-        let g = model.forward_guided(model.embed_ids(ids.clone()), text.clone(), pad.clone(), 1.0);
+        let g = model.forward_guided(model.embed_ids(ids.clone()), text.clone(), pad.clone(), 1.0, &Injections::none());
         let c = model.forward_ids(ids, text, pad);
         let diff = (g - c).abs().max().into_scalar::<f32>();
         assert!(diff < 1e-6);
+    }
+
+    #[test]
+    fn injections_add_where_they_should() {
+        let device = Device::flex();
+        let config = MaskTransformerConfig::tiny().with_dropout(0.0);
+        let model = config.init(&device);
+        let ids = Tensor::<2, Int>::from_ints([[1, 2, 3, 4]], &device);
+        let pad = Tensor::<2, Int>::from_ints([[0, 0, 0, 1]], &device).bool();
+        let text = Tensor::<2>::ones([1, config.text_dim], &device);
+        let emb = model.embed_ids(ids);
+        let plain = model.forward_embeddings(emb.clone(), text.clone(), pad.clone());
+        let zeros = Tensor::<3>::zeros([1, 5, config.latent_dim], &device);
+        let zero = Injections { input: Some(zeros.clone()), after_layer: vec![zeros.clone(); config.num_layers] };
+        let same = model.forward_injected(emb.clone(), text.clone(), pad.clone(), &zero);
+        assert!((plain.clone() - same).abs().max().into_scalar::<f32>() < 1e-6, "zero injections change nothing");
+        // The layers one by one give what Burn's own encoder stack gives.
+        let x = model.input_sequence(emb.clone(), text.clone());
+        let stack = model.trunk().layers().iter().fold(x, |h, l| l.forward(h, Some(MaskTransformer::sequence_padding(pad.clone())), None));
+        assert!((model.trunk().head(stack, 1) - plain.clone()).abs().max().into_scalar::<f32>() < 1e-6);
+        for injections in [
+            Injections { input: Some(zeros.clone() + 0.5), after_layer: vec![] },
+            Injections { input: None, after_layer: vec![zeros.clone(), zeros.clone() + 0.5] },
+        ] {
+            let moved = model.forward_injected(emb.clone(), text.clone(), pad.clone(), &injections);
+            assert!((plain.clone() - moved).abs().max().into_scalar::<f32>() > 1e-3, "an injection moves the logits");
+        }
     }
 }

@@ -326,7 +326,7 @@ mod tests {
         let plain = moments.normalizer().unwrap();
         let biased = moments.normalizer_with_bias(MOMASK_FEAT_BIAS).unwrap();
         for i in 0..FEATURE_DIM {
-            let expected = if i < RIC.start || i >= FOOT_CONTACTS.start { plain.std[i] / 25.0 } else { plain.std[i] };
+            let expected = if !(RIC.start..FOOT_CONTACTS.start).contains(&i) { plain.std[i] / 25.0 } else { plain.std[i] };
             assert!((biased.std[i] - expected).abs() <= 1e-6 * expected, "channel {i}: {} vs {expected}", biased.std[i]);
             assert_eq!(biased.mean[i], plain.mean[i]);
         }

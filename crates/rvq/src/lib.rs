@@ -12,14 +12,18 @@
 //! - [`encdec`]: `ResConv1dBlock`, `Resnet1d`, `Encoder`, `Decoder`;
 //! - [`quantizer`]: one EMA codebook with dead-code reset;
 //! - [`residual`]: the residual stack with quantize dropout;
-//! - [`model`]: the full model, its training step and its loss.
+//! - [`model`]: the full model, its training step and its loss;
+//! - [`expectation`]: Differentiable Expectation Sampling, the frozen decode path from logits or
+//!   latents to joints that control differentiates.
 
 pub mod config;
 pub mod encdec;
+pub mod expectation;
 pub mod model;
 pub mod quantizer;
 pub mod residual;
 
 pub use config::RvqVaeConfig;
+pub use expectation::DifferentiableExpectation;
 pub use model::{reconstruction_loss, RvqVae, TrainOutput};
 pub use quantizer::EmaStatistics;

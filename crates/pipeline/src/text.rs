@@ -4,7 +4,7 @@
 //! loads all-MiniLM-L6-v2 (the default, installed by `scripts/setup-text-encoder.sh`);
 //! "clip_text_model" / "clip" loads CLIP's text transformer.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use burn::store::{ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore};
 use burn::tensor::Device;
@@ -12,15 +12,11 @@ use maskcontrol_text::bert::{self, BertConfig, SentenceBert};
 use maskcontrol_text::clip::{self, ClipText, ClipTextConfig};
 use maskcontrol_text::{tokenize, SentenceEncoder, TokenBatch};
 
-use crate::{Result, TrainError};
+use crate::tensors::floats;
+use crate::{PipelineError, Result};
 
-/// Where the setup script installs all-MiniLM-L6-v2, relative to the repository root.
+/// Where the setup script installs all-MiniLM-L6-v2, relative to the project folder.
 pub const DEFAULT_DIR: &str = "data/text-encoder/all-MiniLM-L6-v2";
-
-/// The folder of the default encoder: `MASKCONTROL_TEXT_ENCODER`, else [`DEFAULT_DIR`].
-pub fn default_dir() -> PathBuf {
-    std::env::var_os("MASKCONTROL_TEXT_ENCODER").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(DEFAULT_DIR))
-}
 
 enum Model {
     Bert(SentenceBert),
@@ -36,8 +32,8 @@ pub struct TextEncoder {
     pub name: String,
 }
 
-fn text_error(path: &Path, problem: impl std::fmt::Display) -> TrainError {
-    TrainError::Checkpoint(format!("{}: {problem}", path.display()))
+fn text_error(path: &Path, problem: impl std::fmt::Display) -> PipelineError {
+    PipelineError::Model(format!("{}: {problem}", path.display()))
 }
 
 fn load_hf<M: ModuleSnapshot>(mut model: M, path: &Path, key_map: &[(&str, &str)], unused_ok: &[&str]) -> Result<M> {
@@ -124,7 +120,7 @@ impl TextEncoder {
     }
 
     pub fn tokenize(&self, sentences: &[&str]) -> Result<TokenBatch> {
-        tokenize(&self.tokenizer, sentences, self.max_len, self.pad_id).map_err(TrainError::Config)
+        tokenize(&self.tokenizer, sentences, self.max_len, self.pad_id).map_err(PipelineError::Input)
     }
 
     /// `[n][dim]` embeddings, in batches of `batch` sentences.
@@ -133,7 +129,7 @@ impl TextEncoder {
         for chunk in sentences.chunks(batch.max(1)) {
             let tokens = self.tokenize(chunk)?;
             let e = self.encoder().encode_tokens(&tokens, device);
-            let values = crate::vq::floats(e.into_data())?;
+            let values = floats(e)?;
             out.extend(values.chunks(self.dim()).map(<[f32]>::to_vec));
         }
         Ok(out)

@@ -1,4 +1,4 @@
-//! Reconstruction and codebook metrics.
+//! Reconstruction and codebook metrics of the tokenizer.
 
 use maskcontrol_motion::quat::{norm, sub};
 use maskcontrol_motion::Joints;

@@ -10,7 +10,8 @@ use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::recover_from_ric;
 use serde::Serialize;
 
-use crate::generation::Generator;
+use crate::generator::{Generator, Request};
+use crate::lengths::LengthRule;
 use crate::Result;
 
 /// One prompt: a caption of a clip, that clip's length, and what the checks expect.
@@ -44,8 +45,8 @@ const CATEGORIES: [Expectation; 4] =
 /// Up to `per_category` clips of each checked kind from `split` (original clips, not mirrored
 /// copies), spread over the split. The k-th clip of a kind is prompted with its k-th caption
 /// (cycling), so every caption template of the split is used, the test split's held-out
-/// wordings included. Lengths are the clips', rounded to whole tokens within 40..196 frames.
-pub fn select(dataset: &Dataset, split: Split, per_category: usize) -> Result<Vec<Case>> {
+/// wordings included. Lengths are the clips', rounded to the nearest legal length.
+pub fn select(dataset: &Dataset, split: Split, per_category: usize, lengths: LengthRule) -> Result<Vec<Case>> {
     let ids = dataset.ids(split)?;
     let mut cases = Vec::new();
     for category in CATEGORIES {
@@ -63,24 +64,21 @@ pub fn select(dataset: &Dataset, split: Split, per_category: usize) -> Result<Ve
             let captions = dataset.captions(id)?;
             let Some(caption) = captions.get(k % captions.len().max(1)) else { continue };
             let frames = dataset.features(id)?.len();
-            cases.push(Case {
-                clip: id.clone(),
-                caption: caption.text.clone(),
-                frames: (frames / 4 * 4).clamp(40, 196),
-                expectation: category,
-            });
+            cases.push(Case { clip: id.clone(), caption: caption.text.clone(), frames: lengths.nearest(frames), expectation: category });
         }
     }
     Ok(cases)
 }
 
 pub fn run(generator: &Generator, dataset: &Dataset, cases: &[Case], seeds: &[u64], config: &GenerationConfig) -> Result<Report> {
-    let prompts: Vec<(String, usize)> = cases.iter().map(|c| (c.caption.clone(), c.frames)).collect();
+    let requests: Vec<Request> = seeds
+        .iter()
+        .flat_map(|seed| cases.iter().map(move |c| Request { text: c.caption.clone(), frames: c.frames, seed: *seed }))
+        .collect();
     let mut generated: Vec<Vec<Check>> = vec![Vec::new(); cases.len()];
-    for seed in seeds {
-        for (k, motion) in generator.generate(&prompts, config, *seed)?.iter().enumerate() {
-            generated[k].push(check(&recover_from_ric(motion), cases[k].expectation));
-        }
+    for (i, motion) in generator.generate(&requests, config)?.iter().enumerate() {
+        let k = i % cases.len();
+        generated[k].push(check(&recover_from_ric(motion), cases[k].expectation));
     }
     let mut results = Vec::with_capacity(cases.len());
     for (case, generated) in cases.iter().zip(generated) {

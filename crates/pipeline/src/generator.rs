@@ -1,0 +1,181 @@
+//! Text-to-motion generation with a model folder: text -> base tokens (iterative unmasking on
+//! a fixed canvas) -> residual tokens -> latent -> decoder -> features.
+//!
+//! Every request carries its own seed and is generated on the same 49-token canvas with its own
+//! random stream, so its motion depends on its text, length and seed alone: not on the other
+//! requests of the batch, nor on what ran before in the process.
+
+use std::path::Path;
+
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use maskcontrol_mmm::generate::{
+    generate_residual, padding_mask, unmask, BaseOutput, GenerationConfig, MaskedModel, NoHook, Sampling, StepHook,
+};
+use maskcontrol_mmm::{MaskTransformer, ResidualTransformer, SampleRngs};
+use maskcontrol_motion::{Features, FEATURE_DIM};
+use maskcontrol_rvq::{DifferentiableExpectation, RvqVae};
+
+use crate::lengths::LengthRule;
+use crate::model_dir::ModelDir;
+use crate::tensors::floats;
+use crate::text::TextEncoder;
+use crate::{PipelineError, Result};
+
+/// One motion to generate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Request {
+    pub text: String,
+    /// Length in frames (legal for [`Generator::lengths`]).
+    pub frames: usize,
+    /// Seed of this motion's random stream.
+    pub seed: u64,
+}
+
+/// Requests per forward pass: they do not influence each other, this only bounds memory.
+const CHUNK: usize = 32;
+
+/// Everything generation needs, loaded once.
+pub struct Generator {
+    mmm: MaskTransformer,
+    residual: Option<ResidualTransformer>,
+    decode: DifferentiableExpectation,
+    encoder: TextEncoder,
+    lengths: LengthRule,
+    device: Device,
+}
+
+impl Generator {
+    /// Load a model folder (it must hold `vq` and `mmm`; `residual` is used when present) and
+    /// the sentence encoder its transformers were trained with.
+    pub fn load(model: &Path, text_encoder: &Path, device: &Device) -> Result<Self> {
+        let dir = ModelDir::open(model)?;
+        dir.check_consistency()?;
+        let encoder = TextEncoder::load(text_encoder, device)?;
+        if let Some(info) = &dir.manifest.text_encoder {
+            if info.dim != encoder.dim() {
+                return Err(PipelineError::Model(format!(
+                    "{}: the model was trained on {}-d {} embeddings, but {} gives {}-d ones",
+                    model.display(),
+                    info.dim,
+                    info.name,
+                    text_encoder.display(),
+                    encoder.dim()
+                )));
+            }
+        }
+        let residual = if dir.has("residual") { Some(dir.load::<ResidualTransformer>(device)?.valid()) } else { None };
+        let vq = dir.load::<RvqVae>(device)?.valid();
+        let lengths = LengthRule::humanml3d(vq.downsampling());
+        Ok(Self {
+            mmm: dir.load::<MaskTransformer>(device)?.valid(),
+            residual,
+            decode: DifferentiableExpectation::new(vq, &dir.normalizer()?, device),
+            encoder,
+            lengths,
+            device: device.clone(),
+        })
+    }
+
+    /// The lengths this model generates.
+    pub fn lengths(&self) -> LengthRule {
+        self.lengths
+    }
+
+    pub fn mmm(&self) -> &MaskTransformer {
+        &self.mmm
+    }
+
+    /// The frozen decode path (Differentiable Expectation Sampling).
+    pub fn decode(&self) -> &DifferentiableExpectation {
+        &self.decode
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Text embeddings `[n, dim]`.
+    pub fn embed(&self, texts: &[&str]) -> Result<Tensor<2>> {
+        let embeddings: Vec<f32> = self.encoder.embed(texts, 64, &self.device)?.into_iter().flatten().collect();
+        Ok(Tensor::from_data(TensorData::new(embeddings, [texts.len(), self.encoder.dim()]), &self.device))
+    }
+
+    /// Raw features of one motion per request, each `frames` long.
+    pub fn generate(&self, requests: &[Request], config: &GenerationConfig) -> Result<Vec<Features>> {
+        self.generate_with(&self.mmm, &mut NoHook, requests, config)
+    }
+
+    /// [`Self::generate`] with another model in the unmasking loop (the regularized one) and a
+    /// hook on each step's logits.
+    pub fn generate_with(
+        &self,
+        model: &dyn MaskedModel,
+        hook: &mut dyn StepHook,
+        requests: &[Request],
+        config: &GenerationConfig,
+    ) -> Result<Vec<Features>> {
+        for r in requests {
+            if r.text.trim().is_empty() {
+                return Err(PipelineError::Input("a prompt's text is empty".into()));
+            }
+            if let Some(problem) = self.lengths.problem(r.frames) {
+                return Err(PipelineError::Input(format!("\"{}\": {problem}", r.text)));
+            }
+        }
+        let mut out = Vec::with_capacity(requests.len());
+        for chunk in requests.chunks(CHUNK) {
+            out.extend(self.generate_chunk(model, hook, chunk, config)?);
+        }
+        Ok(out)
+    }
+
+    fn generate_chunk(
+        &self,
+        model: &dyn MaskedModel,
+        hook: &mut dyn StepHook,
+        requests: &[Request],
+        config: &GenerationConfig,
+    ) -> Result<Vec<Features>> {
+        let texts: Vec<&str> = requests.iter().map(|r| r.text.as_str()).collect();
+        let text = self.embed(&texts)?;
+        let seeds: Vec<u64> = requests.iter().map(|r| r.seed).collect();
+        let mut rngs = SampleRngs::new(&seeds);
+        let token_lens: Vec<usize> = requests.iter().map(|r| r.frames / self.lengths.multiple).collect();
+        let canvas = self.lengths.canvas_tokens();
+        let base = unmask(model, text.clone(), &token_lens, canvas, config, &mut rngs, hook);
+        let residual = match &self.residual {
+            Some(r) => generate_residual(r, &base, text, &token_lens, config, &mut rngs),
+            None => vec![],
+        };
+        let latent = self.latent(&base, &residual, &token_lens, config);
+        let decoded = floats(self.decode.raw_features(latent))?;
+        let frames_total = canvas * self.lengths.multiple;
+        requests
+            .iter()
+            .enumerate()
+            .map(|(k, r)| {
+                let start = k * frames_total * FEATURE_DIM;
+                Features::from_flat(&decoded[start..start + r.frames * FEATURE_DIM]).map_err(|e| PipelineError::Model(e.to_string()))
+            })
+            .collect()
+    }
+
+    /// The latent to decode: MaskControl decodes the expectation of the last logits (plus the
+    /// residual codes), MoMask the sampled ids' codes.
+    fn latent(&self, base: &BaseOutput, residual: &[Tensor<2, Int>], token_lens: &[usize], config: &GenerationConfig) -> Tensor<3> {
+        let n = base.logits.dims()[1];
+        let padding = padding_mask(token_lens, n, &self.device);
+        let residual_latent = (!residual.is_empty()).then(|| self.decode.code_latent(residual, 1));
+        match config.sampling {
+            Sampling::SoftEmbedding => {
+                self.decode.latent(base.logits.clone(), residual_latent.as_ref(), &padding, config.temperature, None)
+            }
+            Sampling::Ids => {
+                let mut layers = vec![base.ids.clone()];
+                layers.extend(residual.iter().cloned());
+                maskcontrol_rvq::expectation::zero_padding(self.decode.code_latent(&layers, 0), &padding)
+            }
+        }
+    }
+}

@@ -1,0 +1,45 @@
+//! The inference core of MaskControl: everything between a trained model folder and a motion.
+//!
+//! - [`model_dir`]: model folders (manifest, configs, shape-checked safetensors weights with
+//!   their hashes, consistency between a tokenizer and the transformers trained on it), loaded
+//!   through one generic [`model_dir::Component`] trait;
+//! - [`weights`]: safetensors save/load with shape checks, atomic writes;
+//! - [`text`]: the frozen sentence encoder (all-MiniLM-L6-v2 or CLIP's text transformer) from a
+//!   Hugging Face folder;
+//! - [`generator`]: text -> base tokens -> residual tokens -> latent -> joints, on a fixed
+//!   canvas with one seeded random stream per request;
+//! - [`reconstruct`]: motion -> tokens -> motion;
+//! - [`lengths`]: the one rule for legal motion lengths;
+//! - [`home`]: where the default model and encoder are, wherever the program runs;
+//! - [`text_checks`]: physical checks that generated motion follows its text.
+//!
+//! The training crate builds on this one, never the reverse.
+
+pub mod generator;
+pub mod home;
+pub mod lengths;
+pub mod model_dir;
+pub mod reconstruct;
+pub mod tensors;
+pub mod text;
+pub mod text_checks;
+pub mod weights;
+
+pub use generator::{Generator, Request};
+pub use lengths::LengthRule;
+pub use model_dir::{Component, ModelDir};
+
+/// A problem loading a model or running it, always naming the file or input concerned.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error(transparent)]
+    Data(#[from] maskcontrol_data::DataError),
+    /// A model folder, weight file or encoder that is missing, damaged or mismatched.
+    #[error("{0}")]
+    Model(String),
+    /// A request the models cannot serve (a length out of range, an empty prompt).
+    #[error("{0}")]
+    Input(String),
+}
+
+pub type Result<T, E = PipelineError> = std::result::Result<T, E>;
