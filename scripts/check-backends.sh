@@ -9,8 +9,11 @@
 # Generation draws its random numbers on the host, so every backend gets the same ones and the
 # joints must agree within 1e-3 m; the training step starts from the committed tokenizer
 # (models/cpu-tokenizer) with argmin codes and no dropout, so its loss and the validation MPJPE
-# after it must agree within 1e-3 (relative). Needs data/bandai-namco (scripts/unpack-bandai.sh)
-# and the sentence encoder (scripts/setup-text-encoder.sh).
+# of the updated encoder and decoder (the unquantized latent) must agree within 1e-3 (relative).
+# The quantized MPJPE is printed but not compared: a weight difference of float rounding can
+# move a token whose two nearest codes are almost equally near to the other one, and one code
+# changes that figure by tenths of a millimetre. Needs data/bandai-namco
+# (scripts/unpack-bandai.sh) and the sentence encoder (scripts/setup-text-encoder.sh).
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$root"
@@ -18,12 +21,16 @@ bin="${1:-target/debug/maskcontrol}"
 backends="${BACKENDS:-ndarray wgpu}"
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
+# The Vulkan loader wants a runtime folder, which a CI shell may not have.
+export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$work/xdg}"
+mkdir -p "$XDG_RUNTIME_DIR" && chmod 700 "$XDG_RUNTIME_DIR"
 
-# A small real dataset: ten clips, mirrored.
+# A small real dataset: twelve clips, mirrored.
 mkdir -p "$work/bvh"
 for clip in dataset-2_walk_normal_001 dataset-2_walk_active_005 dataset-2_run_normal_032 dataset-2_wave-left-hand_normal_013 \
   dataset-2_wave-right-hand_active_013 dataset-2_raise-up-right-hand_normal_031 dataset-2_raise-up-left-hand_elderly_009 \
-  dataset-2_walk-turn-left_normal_003 dataset-1_bow_active_001 dataset-1_slash_normal_001; do
+  dataset-2_walk-turn-left_normal_003 dataset-1_bow_active_001 dataset-1_slash_normal_001 \
+  dataset-2_walk-turn-left_active_023 dataset-2_raise-up-both-hands_active_014; do  # the last two fall in the val split
   n="${clip:8:1}"
   cp "data/bandai-namco/dataset/Bandai-Namco-Research-Motiondataset-$n/data/$clip.bvh" "$work/bvh/"
 done
@@ -37,7 +44,8 @@ train_step() { # backend
     --iterations 1 --out "$work/train-$1" --quiet >/dev/null
   python3 -c 'import json,sys
 lines=[json.loads(l) for l in open(sys.argv[1])]
-print(next(l["loss"] for l in lines if "loss" in l), next(l["validation"]["mpjpe_mm"] for l in lines if "validation" in l))' "$work/train-$1/metrics.jsonl"
+v=next(l["validation"] for l in lines if "validation" in l)
+print(next(l["loss"] for l in lines if "loss" in l), v["unquantized_mpjpe_mm"], v["mpjpe_mm"])' "$work/train-$1/metrics.jsonl"
 }
 agree() { # a b name
   python3 -c 'import sys
@@ -48,15 +56,16 @@ sys.exit(0 if rel<=1e-3 else 1)' "$1" "$2" "$3"
 }
 
 generate cpu
-read -r cpu_loss cpu_mpjpe < <(train_step cpu)
+read -r cpu_loss cpu_mpjpe cpu_quantized < <(train_step cpu)
 status=0
 for backend in $backends; do
   echo "== $backend"
   if ! generate "$backend"; then echo "  generation failed on $backend"; status=1; continue; fi
   "$bin" motion compare "$work/gen-cpu/joints.npy" "$work/gen-$backend/joints.npy" --max-diff 1e-3 | sed 's/^/  /' || status=1
   if ! out="$(train_step "$backend")"; then echo "  the training step failed on $backend"; status=1; continue; fi
-  read -r loss mpjpe <<<"$out"
+  read -r loss mpjpe quantized <<<"$out"
   agree "$cpu_loss" "$loss" "loss of the step" || status=1
-  agree "$cpu_mpjpe" "$mpjpe" "validation MPJPE (mm) after it" || status=1
+  agree "$cpu_mpjpe" "$mpjpe" "validation MPJPE (mm) of the unquantized latent after it" || status=1
+  echo "  validation MPJPE (mm) with codes after it: $cpu_quantized vs $quantized (not compared)"
 done
 exit $status

@@ -3,7 +3,7 @@
 //!
 //! Samples follow HumanML3D's loader: a caption without time tags describes the whole motion;
 //! a tagged one describes the sub-motion between its tags, which becomes a sample of its own.
-//! Samples outside `[min_frames, max_frames]` are skipped. Training crops follow MoMask: the
+//! Samples the length rule does not keep (HumanML3D: outside 40..=196 frames) are skipped. Training crops follow MoMask: the
 //! length rounded down to whole tokens (2/3 of the time) or one token shorter (1/3), at a
 //! random start. Cropping happens on the pre-computed tokens, a small approximation of
 //! re-tokenizing every crop (the tokens at a crop's edges see a little context from outside it).
@@ -22,6 +22,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::{Result, TrainError};
 use maskcontrol_pipeline::tensors::ints;
 use maskcontrol_pipeline::text::TextEncoder;
+use maskcontrol_pipeline::LengthRule;
 
 /// One training sample: a motion's tokens and the captions that describe it.
 #[derive(Clone, Debug)]
@@ -60,13 +61,11 @@ impl TextMotion {
         normalizer: &Normalizer,
         vq: &RvqVae,
         encoder: &TextEncoder,
-        min_frames: usize,
-        max_frames: usize,
+        lengths: LengthRule,
         cache: Option<&Path>,
         device: &Device,
     ) -> Result<Self> {
         let vq = vq.valid();
-        let down = vq.downsampling();
         let mut samples = Vec::new();
         let mut caption_index: HashMap<String, usize> = HashMap::new();
         let mut captions: Vec<String> = Vec::new();
@@ -92,8 +91,8 @@ impl TextMotion {
                 }
             }
             let mut add = |name: String, frames: &[[f64; FEATURE_DIM]], caps: Vec<usize>| -> Result<()> {
-                let usable = frames.len() / down * down;
-                if frames.len() < min_frames || frames.len() > max_frames || usable == 0 || caps.is_empty() {
+                let usable = lengths.whole_tokens(frames.len());
+                if !lengths.keeps_clip(frames.len()) || usable == 0 || caps.is_empty() {
                     return Ok(());
                 }
                 let f = normalizer.normalize(&Features { frames: frames[..usable].to_vec() });
@@ -115,8 +114,10 @@ impl TextMotion {
         }
         if samples.is_empty() {
             return Err(TrainError::Config(format!(
-                "the {split} split of {} has no captioned motion of {min_frames}..={max_frames} frames",
-                dataset.root.display()
+                "the {split} split of {} has no captioned motion of {}..={} frames",
+                dataset.root.display(),
+                lengths.min_frames,
+                lengths.max_frames
             )));
         }
         let embeddings = embed_cached(encoder, &captions, cache, device)?;

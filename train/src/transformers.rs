@@ -123,9 +123,9 @@ impl Shared {
         let cache = config.run.out.join("text-cache");
         std::fs::create_dir_all(&cache).map_err(|e| TrainError::Checkpoint(format!("{}: cannot create: {e}", cache.display())))?;
         let inner = device.clone().inner();
-        let (lo, hi) = (config.data.min_frames, config.data.max_frames);
-        let train = TextMotion::load(&dataset, Split::Train, &normalizer, &vq, &encoder, lo, hi, Some(&cache.join("train")), &inner)?;
-        let val = TextMotion::load(&dataset, Split::Val, &normalizer, &vq, &encoder, lo, hi, Some(&cache.join("val")), &inner).ok();
+        let lengths = LengthRule { min_frames: config.data.min_frames, max_frames: config.data.max_frames, multiple: vq.downsampling() };
+        let train = TextMotion::load(&dataset, Split::Train, &normalizer, &vq, &encoder, lengths, Some(&cache.join("train")), &inner)?;
+        let val = TextMotion::load(&dataset, Split::Val, &normalizer, &vq, &encoder, lengths, Some(&cache.join("val")), &inner).ok();
         Ok(Self { config: config.clone(), normalizer, train, val, text_encoder: encoder.name, tokenizer })
     }
 
