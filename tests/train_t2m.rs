@@ -138,6 +138,9 @@ fn transformers_learn_and_generation_is_deterministic() {
         &maskcontrol(&["train", "mmm", "--config", path_str(&retrain), "--quiet"]),
         "holds 'residual' trained on tokenizer",
     );
+    let o =
+        maskcontrol(&["train", "vq", "--config", path_str(&vq2.with_extension("toml")), "--out", path_str(&model.join("full")), "--quiet"]);
+    assert_clean_failure(&o, "which a new tokenizer would orphan");
 
     let encoder = text_encoder();
     let generate = |out: &Path, extra: &[&str]| {

@@ -18,7 +18,7 @@ use crate::harness::{self, RunOptions, Step, Task, TrainSummary};
 use crate::rng::{generator, Stream};
 use crate::{Result, TrainError};
 use maskcontrol_eval::reconstruction::{mpjpe_mm, root_aligned_mpjpe_mm, CodebookUsage};
-use maskcontrol_pipeline::model_dir::{write_component, ModelDir};
+use maskcontrol_pipeline::model_dir::{check_tokenizer_destination, write_component, ModelDir};
 use maskcontrol_pipeline::tensors::{floats, ints};
 
 pub const PRESETS: fn() -> Vec<(&'static str, RvqVaeConfig)> =
@@ -365,6 +365,7 @@ fn inference_codes(model: &RvqVae, set: &MotionSet, device: &Device) -> Result<V
 
 impl VqTask {
     pub fn new(config: &VqTrainConfig, device: &Device) -> Result<Self> {
+        check_tokenizer_destination(&config.run.out)?;
         let dataset = Dataset::open(&config.data.dataset)?;
         let normalizer = dataset.normalizer()?;
         let (window, short, long, batch) = (config.data.window, config.data.short_window, config.data.long_window, config.data.batch_size);

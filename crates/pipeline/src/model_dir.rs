@@ -393,6 +393,22 @@ pub fn check_destination(to: &Path, name: &str, tokenizer: &TokenizerRef) -> Res
     Ok(())
 }
 
+/// Check that a new tokenizer can be trained into `to`: no component there was trained on
+/// another one (it would be orphaned when the new tokenizer is written).
+pub fn check_tokenizer_destination(to: &Path) -> Result<()> {
+    let Some(manifest) = writable_manifest(to)? else { return Ok(()) };
+    match manifest.components.iter().find(|(_, e)| e.tokenizer.is_some()) {
+        Some((name, entry)) => Err(model_error(
+            to,
+            format!(
+                "holds '{name}' trained on {}, which a new tokenizer would orphan; choose another output folder",
+                entry.tokenizer.as_ref().expect("found by it")
+            ),
+        )),
+        None => Ok(()),
+    }
+}
+
 /// Copy one component (config, weights, statistics) from one model folder into another.
 pub fn copy_component(from: &Path, to: &Path, name: &str) -> Result<()> {
     let source = ModelDir::open(from)?;
@@ -482,40 +498,51 @@ pub fn write_component<C: Component>(
 /// documents how it was made. A set whose transformers were trained on another tokenizer than
 /// the packed one is refused, and nothing is written. Returns the components packed.
 pub fn pack(runs: &[PathBuf], out: &Path) -> Result<Vec<String>> {
-    let mut packed = Vec::new();
-    let name = out.file_name().unwrap_or_default().to_string_lossy().into_owned();
-    let staging = out.with_file_name(format!(".{name}.partial-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&staging);
-    let result = (|| {
-        std::fs::create_dir_all(staging.join("training")).map_err(|e| model_error(&staging, format!("cannot create: {e}")))?;
+    build_in_place_of(out, "partial", |staging| {
+        let mut packed = Vec::new();
+        std::fs::create_dir_all(staging.join("training")).map_err(|e| model_error(staging, format!("cannot create: {e}")))?;
         for component in [RvqVae::NAME, MaskTransformer::NAME, ResidualTransformer::NAME] {
             let holders: Vec<(&PathBuf, ModelDir)> =
                 runs.iter().filter_map(|r| ModelDir::open(r).ok().map(|d| (r, d))).filter(|(_, d)| d.has(component)).collect();
             let trainer = holders.iter().rev().find(|(_, d)| d.trained_here(component));
             let Some((run, source)) = trainer.or(holders.last()) else { continue };
-            copy_component(run, &staging, component)
+            copy_component(run, staging, component)
                 .map_err(|e| PipelineError::Model(format!("cannot pack '{component}' from {}: {e}", run.display())))?;
-            let mut manifest = read_manifest(&staging)?;
+            let mut manifest = read_manifest(staging)?;
             manifest.dataset = manifest.dataset.or(source.manifest.dataset.clone());
             manifest.license = manifest.license.or(source.manifest.license.clone());
             manifest.text_encoder = manifest.text_encoder.or(source.manifest.text_encoder.clone());
-            write_manifest(&staging, &manifest)?;
+            write_manifest(staging, &manifest)?;
             if trainer.is_some() {
-                write_training_record(run, &staging, component)?;
+                write_training_record(run, staging, component)?;
             }
             packed.push(component.to_string());
         }
         if packed.is_empty() {
             return Err(PipelineError::Input("none of the given folders holds a model component".into()));
         }
-        ModelDir::open(&staging)?.check_consistency()
-    })();
-    if let Err(e) = result {
-        let _ = std::fs::remove_dir_all(&staging);
-        return Err(e);
+        ModelDir::open(staging)?.check_consistency()?;
+        Ok(packed)
+    })
+}
+
+/// Build a folder beside `out` with `build`, then put it in place of `out` (two renames:
+/// readers see the old folder or the new one). On an error the partial folder is removed and
+/// `out` is left as it was.
+fn build_in_place_of<T>(out: &Path, tag: &str, build: impl FnOnce(&Path) -> Result<T>) -> Result<T> {
+    let name = out.file_name().unwrap_or_default().to_string_lossy().into_owned();
+    let staging = out.with_file_name(format!(".{name}.{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&staging);
+    match build(&staging) {
+        Ok(value) => {
+            replace_dir(&staging, out)?;
+            Ok(value)
+        }
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&staging);
+            Err(e)
+        }
     }
-    replace_dir(&staging, out)?;
-    Ok(packed)
 }
 
 /// Put the finished folder `staging` in place of `out` (two renames: readers see the old folder
@@ -572,11 +599,8 @@ pub fn upgrade(root: &Path, device: &Device) -> Result<bool> {
     if dir.manifest.format_version == FORMAT_VERSION {
         return Ok(false);
     }
-    let name = root.file_name().unwrap_or_default().to_string_lossy().into_owned();
-    let staging = root.with_file_name(format!(".{name}.upgrade-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&staging);
-    let result = (|| {
-        copy_tree(root, &staging)?;
+    build_in_place_of(root, "upgrade", |staging| {
+        copy_tree(root, staging)?;
         let mut manifest = dir.manifest.clone();
         manifest.format_version = FORMAT_VERSION;
         if dir.has(MaskTransformer::NAME) {
@@ -592,15 +616,10 @@ pub fn upgrade(root: &Path, device: &Device) -> Result<bool> {
                 entry.tokenizer = tokenizer.clone();
             }
         }
-        write_manifest(&staging, &manifest)?;
-        ModelDir::open(&staging)?.check_consistency()
-    })();
-    if let Err(e) = result {
-        let _ = std::fs::remove_dir_all(&staging);
-        return Err(e);
-    }
-    replace_dir(&staging, root)?;
-    Ok(true)
+        write_manifest(staging, &manifest)?;
+        ModelDir::open(staging)?.check_consistency()?;
+        Ok(true)
+    })
 }
 
 fn copy_tree(from: &Path, to: &Path) -> Result<()> {
