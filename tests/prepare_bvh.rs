@@ -178,6 +178,16 @@ fn bad_bvh_input_gets_clear_errors_and_no_output() {
     prepare_fails(&[("dataset-2_walk_normal_003.bvh", cut)], "dataset-2_walk_normal_003.bvh: the MOTION section is short");
     // Not a BVH at all.
     prepare_fails(&[("dataset-2_walk_normal_004.bvh", "hello".into())], "no MOTION section");
+    // A header declaring a billion frames over one line of motion: refused, nothing allocated.
+    let header: String =
+        good.lines().take_while(|l| !l.starts_with("Frame Time")).filter(|l| !l.starts_with("Frames:")).map(|l| format!("{l}\n")).collect();
+    let first_line = good.lines().skip_while(|l| !l.starts_with("Frame Time")).nth(1).unwrap();
+    let huge = header.replace("MOTION\n", "MOTION\nFrames: 1000000000\n")
+        + good.lines().find(|l| l.starts_with("Frame Time")).unwrap()
+        + "\n"
+        + first_line
+        + "\n";
+    prepare_fails(&[("dataset-2_walk_normal_005.bvh", huge)], "'Frames: 1000000000' of 132 channels cannot fit");
     // Nothing to convert.
     prepare_fails(&[], "no .bvh files found");
 }
@@ -198,37 +208,46 @@ fn skip_invalid_converts_the_rest_and_lists_the_bad_clip() {
     assert!(!out.join("texts/dataset-2_walk_normal_002.txt").exists());
 }
 
-#[test]
-fn cmu_preset_maps_a_cmu_style_hierarchy() {
-    // The 31-joint CMU conversion (Hips, LHipJoint, LeftUpLeg, ...), built here with a rest pose.
-    let joints: &[(&str, Option<&str>, [f64; 3])] = &[
-        ("Hips", None, [0.0, 17.0, 0.0]),
-        ("LHipJoint", Some("Hips"), [0.0, 0.0, 0.0]),
-        ("LeftUpLeg", Some("LHipJoint"), [1.6, -0.7, 0.0]),
-        ("LeftLeg", Some("LeftUpLeg"), [0.0, -7.2, 0.0]),
-        ("LeftFoot", Some("LeftLeg"), [0.0, -7.4, 0.0]),
-        ("LeftToeBase", Some("LeftFoot"), [0.0, -0.5, 2.2]),
-        ("RHipJoint", Some("Hips"), [0.0, 0.0, 0.0]),
-        ("RightUpLeg", Some("RHipJoint"), [-1.6, -0.7, 0.0]),
-        ("RightLeg", Some("RightUpLeg"), [0.0, -7.2, 0.0]),
-        ("RightFoot", Some("RightLeg"), [0.0, -7.4, 0.0]),
-        ("RightToeBase", Some("RightFoot"), [0.0, -0.5, 2.2]),
-        ("LowerBack", Some("Hips"), [0.0, 0.0, 0.0]),
-        ("Spine", Some("LowerBack"), [0.0, 2.0, 0.1]),
-        ("Spine1", Some("Spine"), [0.0, 2.0, 0.0]),
-        ("Neck", Some("Spine1"), [0.0, 1.7, 0.0]),
-        ("Neck1", Some("Neck"), [0.0, 1.6, 0.1]),
-        ("Head", Some("Neck1"), [0.0, 1.6, 0.1]),
-        ("LeftShoulder", Some("Spine1"), [1.3, 1.5, 0.0]),
-        ("LeftArm", Some("LeftShoulder"), [1.9, 0.0, 0.0]),
-        ("LeftForeArm", Some("LeftArm"), [0.3, -4.9, 0.0]),
-        ("LeftHand", Some("LeftForeArm"), [0.2, -3.9, 0.2]),
-        ("RightShoulder", Some("Spine1"), [-1.3, 1.5, 0.0]),
-        ("RightArm", Some("RightShoulder"), [-1.9, 0.0, 0.0]),
-        ("RightForeArm", Some("RightArm"), [-0.3, -4.9, 0.0]),
-        ("RightHand", Some("RightForeArm"), [-0.2, -3.9, 0.2]),
-    ];
-    let mut text = String::from("HIERARCHY\n");
+/// The common 31-joint BVH conversion of the CMU database: its hierarchy with subject 01's
+/// offsets (in its units of about 5.6 cm). Hips, LHipJoint, RHipJoint, LowerBack, Neck, the
+/// shoulders, finger bases and thumbs sit at offset 0 0 0 from their parents, as in real files.
+const CMU_HIERARCHY: &[(&str, Option<&str>, [f64; 3])] = &[
+    ("Hips", None, [0.0, 0.0, 0.0]),
+    ("LHipJoint", Some("Hips"), [0.0, 0.0, 0.0]),
+    ("LeftUpLeg", Some("LHipJoint"), [1.85590, -1.73949, 0.84976]),
+    ("LeftLeg", Some("LeftUpLeg"), [2.36836, -6.50702, 0.0]),
+    ("LeftFoot", Some("LeftLeg"), [2.53268, -6.95849, 0.0]),
+    ("LeftToeBase", Some("LeftFoot"), [0.15935, -0.43781, 1.94506]),
+    ("RHipJoint", Some("Hips"), [0.0, 0.0, 0.0]),
+    ("RightUpLeg", Some("RHipJoint"), [-1.68297, -1.73949, 0.84976]),
+    ("RightLeg", Some("RightUpLeg"), [-2.44709, -6.72334, 0.0]),
+    ("RightFoot", Some("RightLeg"), [-2.43843, -6.69953, 0.0]),
+    ("RightToeBase", Some("RightFoot"), [-0.20854, -0.57295, 2.02172]),
+    ("LowerBack", Some("Hips"), [0.0, 0.0, 0.0]),
+    ("Spine", Some("LowerBack"), [-0.01560, 2.23971, -0.03712]),
+    ("Spine1", Some("Spine"), [0.05490, 2.19225, -0.19086]),
+    ("Neck", Some("Spine1"), [0.0, 0.0, 0.0]),
+    ("Neck1", Some("Neck"), [-0.12403, 1.43168, 0.27585]),
+    ("Head", Some("Neck1"), [0.17855, 1.46173, -0.32578]),
+    ("LeftShoulder", Some("Spine1"), [0.0, 0.0, 0.0]),
+    ("LeftArm", Some("LeftShoulder"), [3.27650, 0.85634, 0.05396]),
+    ("LeftForeArm", Some("LeftArm"), [4.96755, 0.0, 0.0]),
+    ("LeftHand", Some("LeftForeArm"), [3.35751, 0.0, 0.0]),
+    ("LeftFingerBase", Some("LeftHand"), [0.0, 0.0, 0.0]),
+    ("LeftHandIndex1", Some("LeftFingerBase"), [0.79697, 0.0, 0.0]),
+    ("LThumb", Some("LeftHand"), [0.0, 0.0, 0.0]),
+    ("RightShoulder", Some("Spine1"), [0.0, 0.0, 0.0]),
+    ("RightArm", Some("RightShoulder"), [-3.24434, 1.02034, 0.34688]),
+    ("RightForeArm", Some("RightArm"), [-5.21859, 0.0, 0.0]),
+    ("RightHand", Some("RightForeArm"), [-3.36504, 0.0, 0.0]),
+    ("RightFingerBase", Some("RightHand"), [0.0, 0.0, 0.0]),
+    ("RightHandIndex1", Some("RightFingerBase"), [-0.62044, 0.0, 0.0]),
+    ("RThumb", Some("RightHand"), [0.0, 0.0, 0.0]),
+];
+
+/// A BVH file of `joints` (ZYX rotations, the root with positions too) and `frames` lines of
+/// channel values.
+fn bvh_text(joints: &[(&str, Option<&str>, [f64; 3])], fps: f64, frames: &[Vec<f64>]) -> String {
     fn emit(out: &mut String, joints: &[(&str, Option<&str>, [f64; 3])], i: usize, depth: usize) {
         let (name, parent, o) = joints[i];
         let pad = "  ".repeat(depth);
@@ -239,32 +258,118 @@ fn cmu_preset_maps_a_cmu_style_hierarchy() {
             "3 Zrotation Yrotation Xrotation"
         };
         out.push_str(&format!("{pad}{kind} {name}\n{pad}{{\n{pad}  OFFSET {} {} {}\n{pad}  CHANNELS {channels}\n", o[0], o[1], o[2]));
-        for (k, j) in joints.iter().enumerate() {
-            if j.1 == Some(name) {
-                emit(out, joints, k, depth + 1);
-            }
+        let children: Vec<usize> = (0..joints.len()).filter(|k| joints[*k].1 == Some(name)).collect();
+        if children.is_empty() {
+            out.push_str(&format!("{pad}  End Site\n{pad}  {{\n{pad}    OFFSET 0 0 1\n{pad}  }}\n"));
+        }
+        for k in children {
+            emit(out, joints, k, depth + 1);
         }
         out.push_str(&format!("{pad}}}\n"));
     }
+    let mut text = String::from("HIERARCHY\n");
     emit(&mut text, joints, 0, 0);
-    let channels = 6 + 3 * (joints.len() - 1);
-    text.push_str("MOTION\nFrames: 60\nFrame Time: 0.008333\n");
-    for f in 0..60 {
-        let mut v = vec![0.0; channels];
-        v[1] = 17.0; // the root's position channels replace its OFFSET
-        v[2] = f as f64 * 0.1; // walking along +Z
-        text.push_str(&v.iter().map(|x: &f64| x.to_string()).collect::<Vec<_>>().join(" "));
+    text.push_str(&format!("MOTION\nFrames: {}\nFrame Time: {}\n", frames.len(), 1.0 / fps));
+    for v in frames {
+        text.push_str(&v.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(" "));
         text.push('\n');
     }
-    let map = maskcontrol_data::jointmap::JointMap::preset("cmu").unwrap();
-    let bvh = maskcontrol_data::bvh::Bvh::parse(&text).unwrap();
-    let mapped = map.apply(&bvh).unwrap();
-    assert_eq!(mapped.len(), 60);
-    // Hips at 17 units = 0.96 m; the left hip to the person's left (+X), the head on top.
-    let p = &mapped.frames[0];
-    assert!((p[0][1] - 17.0 * 0.056444).abs() < 1e-9);
-    assert!(p[1][0] > 0.0 && p[2][0] < 0.0);
-    assert!(p[15][1] > p[12][1] && p[12][1] > p[9][1]);
-    let resampled = maskcontrol_motion::retarget::resample(&mapped, bvh.fps(), 20.0).unwrap();
-    assert_eq!(resampled.len(), 10);
+    text
+}
+
+/// Convert one clip with `prepare bvh --preset`, returning its prepared joints.
+fn prepare_one(preset: &str, stem: &str, text: &str) -> maskcontrol_motion::Joints {
+    // The split is a hash of the clip's id, and a dataset needs a train clip.
+    let name = (0..).map(|i| format!("{stem}_{i}")).find(|n| maskcontrol_data::prepare::split_of(n) == Split::Train).unwrap();
+    let input = tempfile::tempdir().unwrap();
+    std::fs::write(input.path().join(format!("{name}.bvh")), text).unwrap();
+    std::fs::write(input.path().join(format!("{name}.txt")), "a person stands with the arms out.\n").unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let ds = out.path().join("ds");
+    let o = maskcontrol(&["prepare", "bvh", "--input", path_str(input.path()), "--preset", preset, "--out", path_str(&ds)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    maskcontrol_data::humanml3d::read_joints(&ds.join(format!("new_joints/{name}.npy"))).unwrap()
+}
+
+/// What a converted person standing still must look like: HumanML3D's bone lengths, the head
+/// about 1.5 m above the floor, facing +Z at the start.
+fn assert_plausible_person(joints: &maskcontrol_motion::Joints) {
+    let first = &joints.frames[0];
+    let lengths = bone_lengths(first);
+    for j in 1..22 {
+        assert!((lengths[j] - HUMANML3D_BONE_LENGTHS[j]).abs() < 1e-6, "joint {j}: {} vs {}", lengths[j], HUMANML3D_BONE_LENGTHS[j]);
+    }
+    let floor = first.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min);
+    let head = first[15][1] - floor;
+    assert!((1.35..1.75).contains(&head), "head {head:.3} m above the floor");
+    let facing = facing_direction(first);
+    assert!(facing[2] > 0.99, "facing {facing:?}");
+    let worst_bone = (1..22).map(|j| (lengths[j] - HUMANML3D_BONE_LENGTHS[j]).abs()).fold(0.0, f64::max);
+    println!("head {head:.3} m above the floor, facing {facing:.3?}, largest bone-length difference {worst_bone:.1e} m");
+    // Left is the person's left: +X when facing +Z.
+    assert!(first[1][0] > first[2][0] && first[16][0] > first[17][0]);
+}
+
+#[test]
+fn cmu_preset_converts_the_common_cmu_hierarchy() {
+    // Two seconds at 120 fps standing in the rest pose, swaying the root a little along +Z.
+    let channels = 6 + 3 * (CMU_HIERARCHY.len() - 1);
+    let frames: Vec<Vec<f64>> = (0..240)
+        .map(|f| {
+            let mut v = vec![0.0; channels];
+            v[1] = 17.0; // the root's position channels replace its OFFSET
+            v[2] = (f as f64 * 0.05).sin() * 0.2;
+            v
+        })
+        .collect();
+    let joints = prepare_one("cmu", "cmu_01_rest", &bvh_text(CMU_HIERARCHY, 120.0, &frames));
+    // 40 frames at 20 fps; the dataset keeps the 39 that have a velocity, as HumanML3D does.
+    assert_eq!(joints.len(), 39);
+    assert_plausible_person(&joints);
+}
+
+#[test]
+fn mixamo_preset_converts_a_mixamo_hierarchy() {
+    // A Mixamo-style rig in centimetres, T-pose, facing +Z (offsets of an adult character).
+    let m = |n: &str| format!("mixamorig:{n}");
+    let names: Vec<(String, Option<String>, [f64; 3])> = [
+        ("Hips", None, [0.0, 0.0, 0.0]),
+        ("Spine", Some("Hips"), [0.0, 10.0, -1.0]),
+        ("Spine1", Some("Spine"), [0.0, 12.0, 0.0]),
+        ("Spine2", Some("Spine1"), [0.0, 13.0, 0.0]),
+        ("Neck", Some("Spine2"), [0.0, 15.0, 1.0]),
+        ("Head", Some("Neck"), [0.0, 10.0, 3.0]),
+        ("LeftShoulder", Some("Spine2"), [6.0, 11.0, 0.0]),
+        ("LeftArm", Some("LeftShoulder"), [12.0, 0.0, 0.0]),
+        ("LeftForeArm", Some("LeftArm"), [27.0, 0.0, 0.0]),
+        ("LeftHand", Some("LeftForeArm"), [28.0, 0.0, 0.0]),
+        ("RightShoulder", Some("Spine2"), [-6.0, 11.0, 0.0]),
+        ("RightArm", Some("RightShoulder"), [-12.0, 0.0, 0.0]),
+        ("RightForeArm", Some("RightArm"), [-27.0, 0.0, 0.0]),
+        ("RightHand", Some("RightForeArm"), [-28.0, 0.0, 0.0]),
+        ("LeftUpLeg", Some("Hips"), [9.0, -6.0, 0.0]),
+        ("LeftLeg", Some("LeftUpLeg"), [0.0, -44.0, 0.0]),
+        ("LeftFoot", Some("LeftLeg"), [0.0, -44.0, -2.0]),
+        ("LeftToeBase", Some("LeftFoot"), [0.0, -7.0, 13.0]),
+        ("RightUpLeg", Some("Hips"), [-9.0, -6.0, 0.0]),
+        ("RightLeg", Some("RightUpLeg"), [0.0, -44.0, 0.0]),
+        ("RightFoot", Some("RightLeg"), [0.0, -44.0, -2.0]),
+        ("RightToeBase", Some("RightFoot"), [0.0, -7.0, 13.0]),
+    ]
+    .into_iter()
+    .map(|(n, p, o)| (m(n), p.map(m), o))
+    .collect();
+    let joints: Vec<(&str, Option<&str>, [f64; 3])> = names.iter().map(|(n, p, o)| (n.as_str(), p.as_deref(), *o)).collect();
+    let channels = 6 + 3 * (joints.len() - 1);
+    let frames: Vec<Vec<f64>> = (0..90)
+        .map(|f| {
+            let mut v = vec![0.0; channels];
+            v[1] = 104.0;
+            v[2] = f as f64 * 0.5; // a slow drift forward
+            v
+        })
+        .collect();
+    let prepared = prepare_one("mixamo", "mixamo_tpose", &bvh_text(&joints, 30.0, &frames));
+    assert_eq!(prepared.len(), 59); // 60 frames at 20 fps, less the last (no velocity)
+    assert_plausible_person(&prepared);
 }

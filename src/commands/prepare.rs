@@ -23,7 +23,7 @@ pub struct BvhArgs {
     /// Output dataset folder (must not exist or be empty, unless --overwrite).
     #[arg(long)]
     out: PathBuf,
-    /// Built-in joint map: bandai-namco or cmu.
+    /// Built-in joint map: bandai-namco, cmu (the common 31-joint CMU conversion) or mixamo (mixamorig:Hips, ...).
     #[arg(long, default_value = "bandai-namco", conflicts_with = "map")]
     preset: String,
     /// A joint map TOML file instead of a preset (see configs/bvh/).

@@ -170,6 +170,9 @@ fn parse_joint(tokens: &mut Tokens, parent: Option<usize>, joints: &mut Vec<BvhJ
         let (line, t) = tokens.next("'}'")?;
         match t.to_ascii_uppercase().as_str() {
             "CHANNELS" => {
+                if !joints[index].channels.is_empty() {
+                    return Err(format!("line {line}: joint '{name}' has a second CHANNELS line"));
+                }
                 let count = tokens.number("a channel count")?;
                 if count < 0.0 || count.fract() != 0.0 || count > 6.0 {
                     return Err(format!("line {line}: bad channel count {count}"));
@@ -212,7 +215,12 @@ fn parse_motion(section: &str, first_line: usize, num_channels: usize) -> Result
         .and_then(|v| parse_number(v.trim()))
         .filter(|v| *v > 0.0)
         .ok_or_else(|| format!("line {line}: expected 'Frame Time: <positive seconds>', found '{time_line}'"))?;
-    let mut values = Vec::with_capacity(frames * num_channels);
+    // Every value takes at least two bytes ("0 "): a count that the section cannot hold is
+    // refused before anything is allocated for it.
+    let capacity = frames.checked_mul(num_channels).filter(|n| *n <= section.len() / 2 + 1).ok_or_else(|| {
+        format!("line {line}: 'Frames: {frames}' of {num_channels} channels cannot fit in the {} bytes that follow", section.len())
+    })?;
+    let mut values = Vec::with_capacity(capacity);
     let mut seen = 0;
     for (line, text) in lines {
         if seen == frames {
@@ -283,5 +291,24 @@ Frame Time: 0.0333333
         let missing = TWO_JOINTS.replace("1 100 0 0 0 90 0 0 0", "1 100 0 0 0 90 0 0");
         assert!(Bvh::parse(&missing).unwrap_err().contains("8 values"));
         assert!(Bvh::parse("HIERARCHY\nROOT A\n{\n").unwrap_err().contains("MOTION"));
+    }
+
+    #[test]
+    fn a_second_channels_line_is_refused() {
+        let twice = TWO_JOINTS.replace(
+            "CHANNELS 3 Yrotation Xrotation Zrotation",
+            "CHANNELS 3 Yrotation Xrotation Zrotation\n    CHANNELS 3 Yrotation Xrotation Zrotation",
+        );
+        let err = Bvh::parse(&twice).unwrap_err();
+        assert!(err.contains("line 10") && err.contains("second CHANNELS"), "{err}");
+    }
+
+    #[test]
+    fn a_frame_count_the_file_cannot_hold_is_refused_before_allocating() {
+        let huge = TWO_JOINTS.replace("Frames: 2", "Frames: 1000000000");
+        let err = Bvh::parse(&huge).unwrap_err();
+        assert!(err.contains("Frames: 1000000000") && err.contains("cannot fit"), "{err}");
+        let overflow = TWO_JOINTS.replace("Frames: 2", &format!("Frames: {}", usize::MAX));
+        assert!(Bvh::parse(&overflow).unwrap_err().contains("cannot fit"));
     }
 }

@@ -19,8 +19,11 @@ use serde::Deserialize;
 
 use crate::bvh::Bvh;
 
-pub const PRESETS: [(&str, &str); 2] =
-    [("bandai-namco", include_str!("../../../configs/bvh/bandai-namco.toml")), ("cmu", include_str!("../../../configs/bvh/cmu.toml"))];
+pub const PRESETS: [(&str, &str); 3] = [
+    ("bandai-namco", include_str!("../../../configs/bvh/bandai-namco.toml")),
+    ("cmu", include_str!("../../../configs/bvh/cmu.toml")),
+    ("mixamo", include_str!("../../../configs/bvh/mixamo.toml")),
+];
 
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(untagged)]
@@ -150,7 +153,7 @@ mod tests {
             let map = JointMap::preset(name).unwrap();
             assert_eq!(map.sources.len(), NUM_JOINTS);
         }
-        assert!(JointMap::preset("mixamo").unwrap_err().contains("unknown preset"));
+        assert!(JointMap::preset("vicon").unwrap_err().contains("unknown preset"));
     }
 
     #[test]

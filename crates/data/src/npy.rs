@@ -32,7 +32,48 @@ pub fn read(path: &Path) -> Result<Array> {
     parse(&bytes).map_err(|problem| DataError::file(path, problem))
 }
 
-fn parse(bytes: &[u8]) -> std::result::Result<Array, String> {
+/// The length of the header an `.npy` file declares, checked against the file's size before
+/// anything of that size is allocated: `\x93NUMPY`, version, then a u16 (version 1) or u32
+/// (versions 2, 3) length.
+fn check_header_length(bytes: &[u8]) -> std::result::Result<(), String> {
+    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        return Err("not a valid .npy file (no \\x93NUMPY magic)".into());
+    }
+    let (prefix, declared) = match bytes[6] {
+        1 => (10, u16::from_le_bytes([bytes[8], bytes[9]]) as usize),
+        2 | 3 if bytes.len() >= 12 => (12, u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize),
+        v => return Err(format!("not a valid .npy file (version {v}, or cut off)")),
+    };
+    if prefix + declared > bytes.len() {
+        return Err(format!("truncated: the header declares {declared} bytes of header but the file has {} bytes", bytes.len()));
+    }
+    check_shape_product(&bytes[prefix..prefix + declared])
+}
+
+/// `npyz` multiplies the shape's dimensions unchecked (a panic in debug builds, a wrapped count
+/// in release), so a shape whose element count does not fit in 64 bits is refused first. A
+/// shape that does not parse is left to `npyz`'s own error.
+fn check_shape_product(header: &[u8]) -> std::result::Result<(), String> {
+    let text = String::from_utf8_lossy(header);
+    let Some(at) = text.find("'shape'").or_else(|| text.find("\"shape\"")) else { return Ok(()) };
+    let after = &text[at..];
+    let (Some(open), Some(close)) = (after.find('('), after.find(')')) else { return Ok(()) };
+    if close < open {
+        return Ok(());
+    }
+    let dims: Option<Vec<u64>> =
+        after[open + 1..close].split(',').map(str::trim).filter(|d| !d.is_empty()).map(|d| d.parse().ok()).collect();
+    match dims {
+        Some(dims) if dims.iter().try_fold(1u64, |n, d| n.checked_mul(*d)).is_none() => {
+            Err(format!("the header declares shape {dims:?}, more data than any file holds"))
+        }
+        _ => Ok(()),
+    }
+}
+
+/// Parse the bytes of a float32 or float64 `.npy` file.
+pub fn parse(bytes: &[u8]) -> std::result::Result<Array, String> {
+    check_header_length(bytes)?;
     let mut rest: &[u8] = bytes;
     let header = npyz::NpyHeader::from_reader(&mut rest).map_err(|e| format!("not a valid .npy file ({e})"))?;
     let have = rest.len();
@@ -48,12 +89,11 @@ fn parse(bytes: &[u8]) -> std::result::Result<Array, String> {
     if !is_float || !(width == 4 || width == 8) {
         return Err(format!("expected float32 or float64 data, found dtype {}", npy.dtype().descr()));
     }
-    let count: usize = shape.iter().product();
-    if have < count * width {
-        return Err(format!(
-            "truncated: the header declares shape {shape:?} ({} bytes of data) but only {have} bytes follow",
-            count * width
-        ));
+    let needed = shape.iter().try_fold(width, |n, d| n.checked_mul(*d));
+    match needed {
+        Some(n) if n <= have => {}
+        Some(n) => return Err(format!("truncated: the header declares shape {shape:?} ({n} bytes of data) but only {have} bytes follow")),
+        None => return Err(format!("the header declares shape {shape:?}, more data than any file holds")),
     }
     let data = if width == 4 {
         npy.into_vec::<f32>().map_err(|e| format!("cannot decode float32 data: {e}"))?
@@ -88,4 +128,32 @@ fn check_len(path: &Path, shape: &[usize], len: usize) -> Result<()> {
         return Err(DataError::file(path, format!("internal: shape {shape:?} does not hold {len} values")));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn file(shape: &str, data: &[u8]) -> Vec<u8> {
+        let header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape}, }}\n");
+        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+        bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        bytes.extend_from_slice(header.as_bytes());
+        bytes.extend_from_slice(data);
+        bytes
+    }
+
+    #[test]
+    fn sizes_from_the_header_are_checked_against_the_file() {
+        let ok = parse(&file("(2,)", &[0, 0, 128, 63, 0, 0, 0, 64])).unwrap();
+        assert_eq!((ok.shape, ok.data), (vec![2], vec![1.0, 2.0]));
+        assert!(parse(&file("(3,)", &[0; 8])).unwrap_err().contains("truncated"));
+        let huge = parse(&file("(1000000000, 1000000000, 1000000000)", &[0; 8])).unwrap_err();
+        assert!(huge.contains("more data than any file holds"), "{huge}");
+        // A version-2 header claiming 4 GB of header text.
+        let mut v2 = b"\x93NUMPY\x02\x00".to_vec();
+        v2.extend_from_slice(&u32::MAX.to_le_bytes());
+        assert!(parse(&v2).unwrap_err().contains("declares 4294967295 bytes of header"));
+        assert!(parse(b"not npy at all").unwrap_err().contains("magic"));
+    }
 }

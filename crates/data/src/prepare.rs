@@ -242,11 +242,17 @@ fn build(clips: &[ClipSource], dir: &Path, options: &PrepareOptions, progress: &
     Ok(report)
 }
 
+/// The in-memory part of converting a clip: parse the BVH text and map it onto the 22 joints.
+/// Returns the joints at the file's rate, and that rate.
+pub fn map_clip(text: &str, map: &JointMap) -> std::result::Result<(Joints, f64), String> {
+    let bvh = Bvh::parse(text)?;
+    Ok((map.apply(&bvh)?, bvh.fps()))
+}
+
 fn convert_clip(clip: &ClipSource, dir: &Path, options: &PrepareOptions) -> std::result::Result<ClipResult, String> {
     let text = std::fs::read_to_string(&clip.path).map_err(|e| format!("cannot read: {e}"))?;
-    let bvh = Bvh::parse(&text)?;
-    let mapped = options.map.apply(&bvh)?;
-    let joints = resample(&mapped, bvh.fps(), FPS).map_err(|e| e.to_string())?;
+    let (mapped, fps) = map_clip(&text, &options.map)?;
+    let joints = resample(&mapped, fps, FPS).map_err(|e| e.to_string())?;
     if joints.len() < 2 {
         return Err(format!("only {} frame(s) at 20 fps, at least 2 needed", joints.len()));
     }
@@ -266,7 +272,7 @@ fn convert_clip(clip: &ClipSource, dir: &Path, options: &PrepareOptions) -> std:
     if split == Split::Train {
         for &speed in &options.speeds {
             // Declaring the source rate `speed` times higher plays the same frames `speed` times faster.
-            let fast = resample(&mapped, bvh.fps() * speed, FPS).map_err(|e| e.to_string())?;
+            let fast = resample(&mapped, fps * speed, FPS).map_err(|e| e.to_string())?;
             if fast.len() >= 2 {
                 motions.push((format!("{}-{}", clip.id, speed_tag(speed)), fast, false));
             }

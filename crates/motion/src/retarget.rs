@@ -29,20 +29,36 @@ pub fn uniform_skeleton(joints: &Joints, target: &[f64; NUM_JOINTS]) -> Result<J
         // Parents come before children in SMPL order, so one pass suffices.
         for j in 1..NUM_JOINTS {
             let p = PARENTS[j] as usize;
-            let bone = sub(pose[j], pose[p]);
-            let len = norm(bone);
-            if len < 1e-9 {
-                return Err(MotionError::Degenerate(format!(
-                    "bone {} -> {} has zero length on frame {t}",
+            let direction = bone_direction(pose, j).ok_or_else(|| {
+                MotionError::Degenerate(format!(
+                    "bone {} -> {} has zero length on frame {t}, and so has every joint after it",
                     crate::skeleton::JOINT_NAMES[p],
                     crate::skeleton::JOINT_NAMES[j]
-                )));
-            }
-            out[j] = crate::quat::add(out[p], scale(bone, target[j] / len));
+                ))
+            })?;
+            out[j] = crate::quat::add(out[p], scale(direction, target[j]));
         }
         frames.push(out);
     }
     Ok(Joints { frames })
+}
+
+/// The unit direction of the bone from `j`'s parent to `j`. Where the source skeleton puts the
+/// two at the same place (real exports do: CMU's collars sit on the upper spine), the direction
+/// from the parent to the first joint further down the chain that is elsewhere (the shoulder):
+/// the joint then lies on the way there, at its own bone length.
+fn bone_direction(pose: &Pose, j: usize) -> Option<[f64; 3]> {
+    let p = PARENTS[j] as usize;
+    let mut k = j;
+    loop {
+        let bone = sub(pose[k], pose[p]);
+        let len = norm(bone);
+        if len >= 1e-9 {
+            return Some(scale(bone, 1.0 / len));
+        }
+        // The first child in SMPL order continues the chain (spine3 -> neck, collar -> shoulder).
+        k = (k + 1..NUM_JOINTS).find(|c| PARENTS[*c] as usize == k)?;
+    }
 }
 
 /// [`uniform_skeleton`] onto HumanML3D's bone lengths.
@@ -109,6 +125,13 @@ pub fn resample(joints: &Joints, source_fps: f64, target_fps: f64) -> Result<Joi
     if n == 0 {
         return Ok(Joints::default());
     }
+    // Up-sampling more than 100 times is no frame rate motion capture has (a header's frame
+    // time of hours would ask for terabytes): refused before anything is allocated.
+    if target_fps > 100.0 * source_fps {
+        return Err(MotionError::Shape(format!(
+            "a source rate of {source_fps} fps is too low to resample to {target_fps} fps (check the frame time)"
+        )));
+    }
     let duration = (n - 1) as f64 / source_fps;
     let out_len = (duration * target_fps + 1e-9).floor() as usize + 1;
     let frames = (0..out_len)
@@ -143,6 +166,27 @@ mod tests {
     }
 
     #[test]
+    fn a_zero_length_bone_takes_the_direction_of_the_chain_after_it() {
+        let mut pose = standing_pose();
+        // The left collar on the upper spine, as CMU exports put it.
+        pose[13] = pose[9];
+        let out = to_humanml3d_skeleton(&Joints { frames: vec![pose] }).unwrap();
+        let lengths = bone_lengths(&out.frames[0]);
+        for j in 1..NUM_JOINTS {
+            assert!((lengths[j] - HUMANML3D_BONE_LENGTHS[j]).abs() < 1e-12, "joint {j}");
+        }
+        // The collar lies on the way from spine3 to the left shoulder of the source.
+        let towards = normalize(sub(pose[16], pose[9]));
+        let collar = normalize(sub(out.frames[0][13], out.frames[0][9]));
+        assert!(norm(sub(towards, collar)) < 1e-9);
+        // A zero-length bone at the end of a chain has no direction to take.
+        let mut tip = standing_pose();
+        tip[20] = tip[18];
+        let err = to_humanml3d_skeleton(&Joints { frames: vec![tip] }).unwrap_err().to_string();
+        assert!(err.contains("left_elbow -> left_wrist"), "{err}");
+    }
+
+    #[test]
     fn canonical_start_faces_z_at_origin_on_the_floor() {
         let pose = standing_pose();
         let turned: Pose = std::array::from_fn(|j| {
@@ -172,6 +216,13 @@ mod tests {
         let m = mirror(&j);
         assert!((m.frames[0][20][0] + j.frames[0][21][0]).abs() < 1e-12);
         assert_eq!(mirror(&m), j);
+    }
+
+    #[test]
+    fn an_absurdly_low_source_rate_is_refused() {
+        let frames: Vec<Pose> = vec![[[0.0; 3]; NUM_JOINTS]; 12];
+        let err = resample(&Joints { frames }, 1.0 / 4294967295.0, 20.0).unwrap_err().to_string();
+        assert!(err.contains("too low"), "{err}");
     }
 
     #[test]

@@ -166,23 +166,19 @@ impl Manifest {
         }
     }
 
-    /// The problems that make the components disagree: a component trained on another
-    /// tokenizer than the folder's `vq`, or one expecting another number of codes.
-    fn inconsistencies(&self, vq_codes: Option<usize>) -> Vec<String> {
-        let vq = self.components.get(RvqVae::NAME);
+    /// The problems that make the components disagree with `vq`, the folder's tokenizer: a
+    /// component trained on another tokenizer, or one expecting another number of codes.
+    fn inconsistencies(&self, vq: Option<&TokenizerRef>) -> Vec<String> {
+        let Some(vq) = vq else { return Vec::new() };
         let mut problems = Vec::new();
         for (name, entry) in &self.components {
             let Some(trained_on) = &entry.tokenizer else { continue };
-            match vq.and_then(|v| v.sha256.as_deref()) {
-                None if vq.is_none() => {}
-                Some(sha) if sha == trained_on.sha256 => {}
-                found => problems.push(format!(
-                    "'{name}' was trained on {trained_on}, but the folder's tokenizer is {}; retrain '{name}' on this tokenizer or use the one it was trained on",
-                    found.map_or("of unknown hash".to_string(), |s| s[..s.len().min(12)].to_string())
-                )),
-            }
-            if let Some(codes) = vq_codes.filter(|c| *c != trained_on.codes) {
-                problems.push(format!("'{name}' expects {} codes, the folder's tokenizer has {codes}", trained_on.codes));
+            if trained_on.sha256 != vq.sha256 {
+                problems.push(format!(
+                    "'{name}' was trained on {trained_on}, but the folder's tokenizer is {vq}; retrain '{name}' on this tokenizer or use the one it was trained on"
+                ));
+            } else if trained_on.codes != vq.codes {
+                problems.push(format!("'{name}' expects {} codes, the folder's tokenizer has {}", trained_on.codes, vq.codes));
             }
         }
         problems
@@ -222,6 +218,11 @@ impl ModelDir {
                 &path,
                 format!("format version {} is not supported (this build reads {READABLE_VERSIONS:?})", manifest.format_version),
             ));
+        }
+        // Every file a manifest names lives in the folder itself.
+        let names = manifest.components.values().flat_map(|e| [&e.config, &e.weights]).chain([&manifest.mean, &manifest.std]);
+        if let Some(bad) = names.into_iter().find(|n| Path::new(n.as_str()).file_name().is_none_or(|f| f != n.as_str())) {
+            return Err(model_error(&path, format!("'{bad}' is not a file name in the model folder")));
         }
         Ok(Self { root, manifest })
     }
@@ -272,23 +273,13 @@ impl ModelDir {
 
     /// What components trained on this folder's tokenizer record about it.
     pub fn tokenizer_ref(&self) -> Result<TokenizerRef> {
-        let entry = self.entry(RvqVae::NAME)?;
-        let sha256 = match &entry.sha256 {
-            Some(s) => s.clone(),
-            None => sha256_file(&self.root.join(&entry.weights))?,
-        };
-        Ok(TokenizerRef { sha256, codes: self.vq_config()?.num_codes })
+        folder_tokenizer(&self.root, &self.manifest)?
+            .ok_or_else(|| model_error(&self.root.join(MANIFEST), "the model has no 'vq' component"))
     }
 
     /// Refuse a folder whose components were trained on another tokenizer than its `vq`.
     pub fn check_consistency(&self) -> Result<()> {
-        let codes = if self.has(RvqVae::NAME) { Some(self.vq_config()?.num_codes) } else { None };
-        let problems = self.manifest.inconsistencies(codes);
-        if problems.is_empty() {
-            Ok(())
-        } else {
-            Err(model_error(&self.root, format!("inconsistent model folder: {}", problems.join("; "))))
-        }
+        check_manifest(&self.root, &self.manifest, folder_tokenizer(&self.root, &self.manifest)?.as_ref())
     }
 
     /// Hash every weights file again and compare with the manifest.
@@ -346,13 +337,13 @@ fn write_manifest(root: &Path, manifest: &Manifest) -> Result<()> {
     Ok(write_text_atomic(&root.join(MANIFEST), &to_json(manifest))?)
 }
 
-/// Refuse to write a manifest whose components disagree.
-fn check_manifest(root: &Path, manifest: &Manifest, vq_codes: Option<usize>) -> Result<()> {
-    let problems = manifest.inconsistencies(vq_codes);
+/// Refuse a manifest whose components disagree with the tokenizer `vq`.
+fn check_manifest(root: &Path, manifest: &Manifest, vq: Option<&TokenizerRef>) -> Result<()> {
+    let problems = manifest.inconsistencies(vq);
     if problems.is_empty() {
         Ok(())
     } else {
-        Err(model_error(root, format!("refusing to make the model folder inconsistent: {}", problems.join("; "))))
+        Err(model_error(root, format!("inconsistent model folder: {}", problems.join("; "))))
     }
 }
 
@@ -364,17 +355,17 @@ fn copy_file(from: &Path, to: &Path) -> Result<()> {
     })
 }
 
-/// The codes of the tokenizer config of `root`'s manifest, if it has one.
-fn vq_codes_of(root: &Path, manifest: &Manifest) -> Result<Option<usize>> {
-    match manifest.components.get(RvqVae::NAME) {
-        Some(entry) => {
-            let path = root.join(&entry.config);
-            let config: RvqVaeConfig =
-                serde_json::from_str(&read_text(&path)?).map_err(|e| model_error(&path, format!("not a vq config: {e}")))?;
-            Ok(Some(config.num_codes))
-        }
-        None => Ok(None),
-    }
+/// The tokenizer of the folder `root` whose manifest is `manifest`: its recorded hash (or the
+/// hash of its weights, for a folder that records none) and its code count. None without one.
+fn folder_tokenizer(root: &Path, manifest: &Manifest) -> Result<Option<TokenizerRef>> {
+    let Some(entry) = manifest.components.get(RvqVae::NAME) else { return Ok(None) };
+    let path = root.join(&entry.config);
+    let config: RvqVaeConfig = serde_json::from_str(&read_text(&path)?).map_err(|e| model_error(&path, format!("not a vq config: {e}")))?;
+    let sha256 = match &entry.sha256 {
+        Some(s) => s.clone(),
+        None => sha256_file(&root.join(&entry.weights))?,
+    };
+    Ok(Some(TokenizerRef { sha256, codes: config.num_codes }))
 }
 
 /// Check that `to` can take component `name` trained on (or being) the tokenizer `tokenizer`
@@ -420,8 +411,8 @@ pub fn copy_component(from: &Path, to: &Path, name: &str) -> Result<()> {
     let mut manifest = writable_manifest(to)?.unwrap_or(Manifest { components: BTreeMap::new(), trained: None, ..source.manifest.clone() });
     manifest.format_version = FORMAT_VERSION;
     manifest.components.insert(name.to_string(), entry.clone());
-    let codes = if name == RvqVae::NAME { Some(source.vq_config()?.num_codes) } else { vq_codes_of(to, &manifest)? };
-    check_manifest(to, &manifest, codes)?;
+    let vq = if name == RvqVae::NAME { Some(source.tokenizer_ref()?) } else { folder_tokenizer(to, &manifest)? };
+    check_manifest(to, &manifest, vq.as_ref())?;
     for file in [&entry.config, &entry.weights, &source.manifest.mean, &source.manifest.std] {
         copy_file(&from.join(file), &to.join(file))?;
     }
@@ -446,6 +437,12 @@ const CC_BY_NC: &str = "Attribution-NonCommercial 4.0 International";
 /// Write (or update) component `C` of a model folder, with the folder's statistics and
 /// manifest. `tokenizer`: the tokenizer it was trained on (for components that use codes).
 /// `dataset`: the training data, whose `LICENSE` and `NOTICE.md` are copied along.
+///
+/// Training writes a component again at every checkpoint, so its entry records no hash of its
+/// weights: the manifest then stays the same from one save to the next, and replacing the
+/// weights (an atomic rename) never leaves a reader a manifest that disagrees with them. The
+/// hash is recorded when the component is copied into another folder (`pack`), and computed
+/// on demand before that ([`ModelDir::tokenizer_ref`]).
 pub fn write_component<C: Component>(
     root: &Path,
     config: &C::Config,
@@ -456,26 +453,18 @@ pub fn write_component<C: Component>(
 ) -> Result<()> {
     let name = C::NAME;
     let mut manifest = writable_manifest(root)?.unwrap_or_else(Manifest::empty);
-    let weights = root.join(format!("{name}.safetensors"));
-    // Hash the new weights before they replace the old ones, so that a refusal changes nothing.
-    let staged = temporary_sibling(&root.join(format!("{name}.staged.safetensors")));
-    save_weights(model, &staged)?;
-    let sha256 = sha256_file(&staged)?;
-    let entry = ComponentEntry { config: format!("{name}.json"), weights: format!("{name}.safetensors"), sha256: Some(sha256), tokenizer };
+    let entry = ComponentEntry { config: format!("{name}.json"), weights: format!("{name}.safetensors"), sha256: None, tokenizer };
     manifest.components.insert(name.to_string(), entry.clone());
     manifest.trained = Some(name.to_string());
-    let codes = if name == RvqVae::NAME {
-        let value = serde_json::to_value(config).expect("config serialises");
-        value["num_codes"].as_u64().map(|c| c as usize)
+    // Refused before anything is written: a new tokenizer would orphan every component trained
+    // on the old one; another component must have been trained on the folder's tokenizer.
+    if name == RvqVae::NAME {
+        check_tokenizer_destination(root)?;
     } else {
-        vq_codes_of(root, &manifest)?
-    };
-    if let Err(e) = check_manifest(root, &manifest, codes) {
-        let _ = std::fs::remove_file(&staged);
-        return Err(e);
+        check_manifest(root, &manifest, folder_tokenizer(root, &manifest)?.as_ref())?;
     }
+    save_weights(model, &root.join(&entry.weights))?;
     write_text_atomic(&root.join(&entry.config), &to_json(config))?;
-    std::fs::rename(&staged, &weights).map_err(|e| model_error(&weights, format!("cannot write weights: {e}")))?;
     write_normalizer(root, normalizer)?;
     if let Some(d) = dataset {
         manifest.dataset = Some(d.to_string_lossy().into_owned());
@@ -686,14 +675,24 @@ mod tests {
         let before = sha256_file(&dir.path().join("vq.safetensors")).unwrap();
         let other = RvqVaeConfig::tiny().init(&device);
         let error = write_component(dir.path(), &RvqVaeConfig::tiny(), &other, &normalizer(), None, None).unwrap_err().to_string();
-        assert!(error.contains("'mmm' was trained on tokenizer") && error.contains("retrain"), "{error}");
+        assert!(error.contains("holds 'mmm' trained on tokenizer") && error.contains("orphan"), "{error}");
         assert_eq!(sha256_file(&dir.path().join("vq.safetensors")).unwrap(), before);
-        // A damaged weight file is named.
-        let mut bytes = std::fs::read(dir.path().join("mmm.safetensors")).unwrap();
+        // A training run's folder records no hashes of its own weights (they change at every
+        // save); copying a component records them, and a damaged weight file is then named.
+        assert!(model.manifest.components.values().all(|e| e.sha256.is_none()));
+        let packed = tempfile::tempdir().unwrap();
+        for name in ["vq", "mmm"] {
+            copy_component(dir.path(), packed.path(), name).unwrap();
+        }
+        let copied = ModelDir::open(packed.path()).unwrap();
+        copied.check_consistency().unwrap();
+        copied.verify_files().unwrap();
+        assert_eq!(copied.manifest.components["vq"].sha256.as_deref(), Some(before.as_str()));
+        let mut bytes = std::fs::read(packed.path().join("mmm.safetensors")).unwrap();
         let last = bytes.len() - 1;
         bytes[last] ^= 1;
-        std::fs::write(dir.path().join("mmm.safetensors"), bytes).unwrap();
-        let error = ModelDir::open(dir.path()).unwrap().verify_files().unwrap_err().to_string();
+        std::fs::write(packed.path().join("mmm.safetensors"), bytes).unwrap();
+        let error = ModelDir::open(packed.path()).unwrap().verify_files().unwrap_err().to_string();
         assert!(error.contains("mmm.safetensors") && error.contains("changed or damaged"), "{error}");
     }
 
@@ -708,9 +707,36 @@ mod tests {
         std::fs::write(&path, to_json(&manifest)).unwrap();
         let error = ModelDir::open(dir.path()).unwrap().check_consistency().unwrap_err().to_string();
         assert!(
-            error.contains("tokenizer abababababab (256 codes)") && error.contains("expects 256 codes, the folder's tokenizer has 32"),
+            error.contains("'mmm' was trained on tokenizer abababababab (256 codes), but the folder's tokenizer is tokenizer"),
             "{error}"
         );
+        // The right tokenizer, but another code count.
+        let sha256 = ModelDir::open(dir.path()).unwrap().tokenizer_ref().unwrap().sha256;
+        manifest.components.get_mut("mmm").unwrap().tokenizer = Some(TokenizerRef { sha256, codes: 256 });
+        std::fs::write(&path, to_json(&manifest)).unwrap();
+        let error = ModelDir::open(dir.path()).unwrap().check_consistency().unwrap_err().to_string();
+        assert!(error.contains("'mmm' expects 256 codes, the folder's tokenizer has 32"), "{error}");
+    }
+
+    #[test]
+    fn a_manifest_may_only_name_files_inside_its_folder() {
+        let device = Device::flex();
+        let dir = tempfile::tempdir().unwrap();
+        folder(dir.path(), &device);
+        let path = dir.path().join(MANIFEST);
+        let good = read_manifest(dir.path()).unwrap();
+        for bad in ["../vq.safetensors", "/etc/passwd", "sub/vq.safetensors", ""] {
+            let mut manifest = good.clone();
+            manifest.components.get_mut("vq").unwrap().weights = bad.into();
+            std::fs::write(&path, to_json(&manifest)).unwrap();
+            let error = ModelDir::open(dir.path()).err().expect("refused").to_string();
+            assert!(error.contains(&format!("'{bad}' is not a file name in the model folder")), "{error}");
+            assert!(error.contains(MANIFEST), "{error}");
+        }
+        let mut manifest = good.clone();
+        manifest.std = "../Std.npy".into();
+        std::fs::write(&path, to_json(&manifest)).unwrap();
+        assert!(ModelDir::open(dir.path()).is_err());
     }
 
     #[test]
