@@ -34,8 +34,11 @@ enum Command {
     /// Train a model from a TOML config.
     #[command(subcommand)]
     Train(commands::train::Train),
-    /// Generate motions from text with a trained model folder.
+    /// Generate motions from text with a trained model folder, optionally with joint targets.
     Generate(commands::generate::GenerateArgs),
+    /// Make control files (joint targets for `generate --control`).
+    #[command(subcommand)]
+    Control(commands::control::Control),
     /// Assemble and inspect model folders.
     #[command(subcommand)]
     Model(commands::model::Model),
@@ -72,6 +75,7 @@ fn main() -> ExitCode {
         Command::Vq(c) => commands::vq::run(c, cli.backend),
         Command::Text(c) => commands::text::run(c, cli.backend),
         Command::Generate(c) => commands::generate::run(c, cli.backend),
+        Command::Control(c) => commands::control::run(c),
         Command::Eval(c) => commands::eval::run(c, cli.backend),
         Command::Model(c) => commands::model::run(c),
         Command::Backends => backend::check(cli.backend.unwrap_or(backend::Backend::Cpu)),

@@ -83,3 +83,84 @@ fn generate_runs_from_any_folder() {
     let missing = elsewhere.path().join("no-such-home");
     assert_clean_failure(&run(Some(path_str(&missing))), &format!("{}", missing.join("models/cpu").display()));
 }
+
+#[test]
+fn control_files_from_a_motion_and_bad_control_input() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path();
+    let encoder = text_encoder();
+    let joints = repo().join("../shared/data/humanml3d-samples/012314_new_joints.npy");
+    let control = dir.join("c.json");
+    let o = maskcontrol(&[
+        "control",
+        "from-motion",
+        "--joints",
+        path_str(&joints),
+        "--joint",
+        "pelvis,r_hand",
+        "--frames",
+        "0,40",
+        "--out",
+        path_str(&control),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let c = maskcontrol_pipeline::control_file::ControlInput::read(&control).unwrap();
+    let source = maskcontrol_data::humanml3d::read_joints(&joints).unwrap();
+    assert_eq!(c.targets.len(), 4);
+    assert_eq!(c.targets[3].joint, 21);
+    assert_eq!(c.targets[3].position, source.frames[40][21].map(|v| v as f32));
+    let generate = |control: &std::path::Path, out: &str| {
+        let out = dir.join(out);
+        let o = maskcontrol(&[
+            "generate",
+            "--text",
+            "a person walks forward",
+            "--control",
+            path_str(control),
+            "--text-encoder",
+            path_str(&encoder),
+            "--out",
+            path_str(&out),
+        ]);
+        (o, out)
+    };
+    let (o, out) = generate(&control, "ok");
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("control error over 4 targets"), "{}", stderr(&o));
+    assert!(out.join("control.json").is_file());
+    // The targets are drawn in the viewer.
+    let html = std::fs::read_to_string(out.join("motion.html")).unwrap();
+    assert!(html.contains("\"targets\":[{"), "no targets in the page");
+
+    let bad = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let cases = [
+        (
+            bad("joint.json", r#"{"version": 1, "targets": [{"joint": "left_toe", "frame": 0, "position": [0, 1, 0]}]}"#),
+            "unknown joint \"left_toe\"",
+        ),
+        (
+            bad("frame.json", r#"{"version": 1, "length": 80, "targets": [{"joint": "head", "frame": 80, "position": [0, 1, 0]}]}"#),
+            "beyond the length 80",
+        ),
+        (bad("nan.json", r#"{"version": 1, "targets": [{"joint": "head", "frame": 8, "position": [0, NaN, 0]}]}"#), "no NaN"),
+        (bad("version.json", r#"{"version": 7, "targets": []}"#), "version 7 is not supported"),
+        (
+            bad("late.json", r#"{"version": 1, "targets": [{"joint": "head", "frame": 150, "position": [0, 1, 0]}]}"#),
+            "beyond the motion's 120 frames",
+        ),
+    ];
+    for (path, needle) in &cases {
+        let (o, _) = generate(path, "bad");
+        assert_clean_failure(&o, needle);
+        assert!(stderr(&o).contains(path_str(path)), "the error names the file: {}", stderr(&o));
+    }
+    let dense = dir.join("dense.npy");
+    maskcontrol_data::npy::write_f32(&dense, &[4, 21, 3], &vec![f32::NAN; 4 * 21 * 3]).unwrap();
+    let (o, _) = generate(&dense, "bad");
+    assert_clean_failure(&o, "(frames, 22, 3)");
+    assert!(stderr(&o).contains("dense.npy"));
+}

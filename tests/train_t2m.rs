@@ -185,3 +185,65 @@ fn transformers_learn_and_generation_is_deterministic() {
         "not a model folder",
     );
 }
+
+fn metric(run: &Path, name: &str) -> Vec<f64> {
+    std::fs::read_to_string(run.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()[name].as_f64())
+        .collect()
+}
+
+#[test]
+fn the_regularizer_trains_on_a_frozen_base() {
+    // The committed chain as the frozen base: a tiny tokenizer's decoder cannot place joints,
+    // so no control loss could fall on it.
+    let root = tempfile::tempdir().unwrap();
+    let dataset = prepare_clips(root.path(), &TRAINING_CLIPS);
+    // Validate on the training clips (ten clips leave the val split nearly empty). Whether the
+    // branch learns control is measured on the full data (RESULTS.md), not in 20 iterations.
+    std::fs::copy(dataset.join("train.txt"), dataset.join("val.txt")).unwrap();
+    let base = repo().join("models/cpu");
+    let config = |from: &Path, out: &Path| {
+        let path = out.with_extension("toml");
+        std::fs::write(
+            &path,
+            format!(
+                "[model]\npreset = \"tiny\"\n[data]\ndataset = \"{}\"\nvq = \"{}\"\ntext_encoder = \"{}\"\nbatch_size = 8\nmin_frames = 16\n[control]\nmode = \"cross\"\n[loss]\nxent = 0.1\nctrl = 0.9\n[optim]\nlr = 3e-3\nwarmup_iters = 5\n[run]\niterations = 20\nseed = 5\nout = \"{}\"\nlog_every = 1\nvalidate_every = 20\ncheckpoint_every = 1000\n",
+                dataset.display(),
+                from.display(),
+                text_encoder().display(),
+                out.display()
+            ),
+        )
+        .unwrap();
+        path
+    };
+    let out = root.path().join("reg");
+    let o = maskcontrol(&["train", "regularizer", "--config", path_str(&config(&base, &out)), "--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let l1 = metric(&out, "control_l1");
+    assert!(l1.len() == 20 && l1.iter().all(|v| v.is_finite() && *v > 0.0), "{l1:?}");
+    let val: Vec<f64> = std::fs::read_to_string(out.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["validation"]["control_l1_m"].as_f64())
+        .collect();
+    assert!(val.len() == 1 && val[0].is_finite() && val[0] > 0.0, "{val:?}");
+    // The run folder is a complete model: the frozen base's weights unchanged, the branch
+    // recorded against that base.
+    assert_eq!(std::fs::read(out.join("mmm.safetensors")).unwrap(), std::fs::read(base.join("mmm.safetensors")).unwrap());
+    let manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    let reg = &manifest["components"]["regularizer"];
+    assert_eq!(reg["base"], manifest["components"]["mmm"]["sha256"], "{manifest}");
+    assert!(reg["base"].as_str().is_some_and(|s| s.len() == 64));
+    // A folder without a base is refused with the reason.
+    let o = maskcontrol(&[
+        "train",
+        "regularizer",
+        "--config",
+        path_str(&config(&repo().join("models/cpu-tokenizer"), &root.path().join("reg2"))),
+        "--quiet",
+    ]);
+    assert_clean_failure(&o, "has no 'mmm' component");
+}

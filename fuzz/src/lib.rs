@@ -1,6 +1,6 @@
 //! Structure-aware fuzzing of the parsers that read user files: `.npy` arrays, BVH motion
 //! capture (through the joint map to 22 joints and HumanML3D features), joint-map TOML,
-//! training TOML, model manifests and safetensors weights.
+//! training TOML, model manifests, safetensors weights and control files (JSON and dense npy).
 //!
 //! Inputs are real files from `../shared` and the repository, mutated the ways real files go
 //! wrong: bit flips, truncation, deleted and repeated byte ranges, deleted and duplicated lines
@@ -255,7 +255,15 @@ fn seeds_under(dirs: &[PathBuf], ext: &str) -> anyhow::Result<Vec<Vec<u8>>> {
 
 /// Every target, with its seeds. Some build a tiny model folder in a scratch directory.
 pub fn targets(sources: &Sources) -> anyhow::Result<Vec<Target>> {
-    Ok(vec![npy(sources)?, bvh(sources)?, joint_map(sources)?, training_toml(sources)?, manifest(sources)?, safetensors(sources)?])
+    Ok(vec![
+        npy(sources)?,
+        bvh(sources)?,
+        joint_map(sources)?,
+        training_toml(sources)?,
+        manifest(sources)?,
+        safetensors(sources)?,
+        control(sources)?,
+    ])
 }
 
 /// The targets named `name` (`all` for every one).
@@ -360,6 +368,38 @@ fn training_toml(s: &Sources) -> anyhow::Result<Target> {
             let text = String::from_utf8_lossy(bytes);
             let _ = maskcontrol_train::vq::VqTrainConfig::parse(&text, "fuzz");
             let _ = maskcontrol_train::transformers::T2mTrainConfig::parse(&text, "fuzz");
+            let _ = maskcontrol_train::regularizer::RegularizerTrainConfig::parse(&text, "fuzz");
+        }),
+        _scratch: None,
+    })
+}
+
+/// Control inputs for `generate --control`: the JSON files of `examples/control`, and dense
+/// `[frames, 22, 3]` arrays (NaN = uncontrolled) through the npy parser.
+fn control(s: &Sources) -> anyhow::Result<Target> {
+    use maskcontrol_pipeline::control_file::ControlInput;
+    let mut seeds = seeds_under(&[s.repo.join("examples/control")], "json")?;
+    let tmp = tempfile::tempdir()?;
+    let path = tmp.path().join("dense.npy");
+    let mut dense = vec![f32::NAN; 4 * 22 * 3];
+    dense[..3].copy_from_slice(&[0.0, 0.95, 0.0]);
+    maskcontrol_data::npy::write_f32(&path, &[4, 22, 3], &dense)?;
+    seeds.push(read(&path)?);
+    Ok(Target {
+        name: "control",
+        seeds,
+        text: true,
+        run: Box::new(|bytes| {
+            if bytes.starts_with(b"\x93NUMPY") {
+                if let Ok(a) = maskcontrol_data::npy::parse(bytes) {
+                    let _ = ControlInput::from_dense(&a.shape, &a.data, "fuzz");
+                }
+            } else if let Ok(c) = ControlInput::from_json(&String::from_utf8_lossy(bytes), "fuzz") {
+                // What generation does with a parsed input.
+                let _ = c.check_length(196, "fuzz");
+                let _ = c.shifted(c.start_offset()).dense(196);
+                let _ = c.to_json();
+            }
         }),
         _scratch: None,
     })

@@ -34,10 +34,94 @@ pub enum Eval {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Median pelvis speed of generated walks against the ground-truth walks of the same
+    /// captions (every straight-walk clip of the split, its first caption, its length).
+    WalkSpeed {
+        /// Model folder [default: $MASKCONTROL_HOME/models/cpu].
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// HumanML3D-layout dataset with Bandai-Namco clip names.
+        #[arg(long)]
+        data: PathBuf,
+        #[arg(long, value_enum, default_value_t = SplitArg::Val)]
+        split: SplitArg,
+        /// Seeds per caption (100, 101, ...).
+        #[arg(long, default_value_t = 3)]
+        seeds: u64,
+        /// Classifier-free guidance scale of the base layer.
+        #[arg(long, default_value_t = 4.0)]
+        cfg: f64,
+        #[arg(long)]
+        text_encoder: Option<PathBuf>,
+        /// Write the full report as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
 }
 
 pub fn run(cmd: Eval, backend: Option<Backend>) -> Result<()> {
-    let Eval::TextChecks { model, data, split, per_category, seeds, text_encoder, json } = cmd;
+    match cmd {
+        Eval::TextChecks { model, data, split, per_category, seeds, text_encoder, json } => {
+            text_checks(model, data, split, per_category, seeds, text_encoder, json, backend)
+        }
+        Eval::WalkSpeed { model, data, split, seeds, cfg, text_encoder, json } => {
+            walk_speed(model, data, split, seeds, cfg, text_encoder, json, backend)
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn walk_speed(
+    model: Option<PathBuf>,
+    data: PathBuf,
+    split: SplitArg,
+    seeds: u64,
+    cfg: f64,
+    text_encoder: Option<PathBuf>,
+    json: Option<PathBuf>,
+    backend: Option<Backend>,
+) -> Result<()> {
+    let device = backend::device(backend.unwrap_or(Backend::Cpu))?;
+    let model = super::model_dir(model)?;
+    let dataset = Dataset::open(&data)?;
+    let generator = Generator::load(&model, &super::text_encoder_dir(text_encoder)?, &device)?;
+    let seeds: Vec<u64> = (0..seeds).map(|s| 100 + s).collect();
+    let config = GenerationConfig { cond_scale: cfg, ..GenerationConfig::default() };
+    let report = text_checks::walk_speeds(&generator, &dataset, split.into(), &seeds, &config)?;
+    if report.results.is_empty() {
+        anyhow::bail!("{}: no straight-walk clips in that split", data.display());
+    }
+    println!("{:<48} {:>6} {:>8} {:>10}", "caption", "frames", "truth", "generated");
+    for r in &report.results {
+        let caption: String = r.caption.chars().take(48).collect();
+        let g: Vec<String> = r.generated.iter().map(|v| format!("{v:.2}")).collect();
+        println!("{caption:<48} {:>6} {:>8.2} {:>10}", r.frames, r.truth, g.join(" "));
+    }
+    println!(
+        "median pelvis speed: generated {:.3} m/s, ground truth {:.3} m/s, ratio {:.3} ({} clips x {} seeds)",
+        report.generated_median,
+        report.truth_median,
+        report.ratio,
+        report.results.len(),
+        seeds.len()
+    );
+    if let Some(path) = json {
+        maskcontrol_data::fsutil::write_text_atomic(&path, &serde_json::to_string_pretty(&report)?)?;
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn text_checks(
+    model: Option<PathBuf>,
+    data: PathBuf,
+    split: SplitArg,
+    per_category: usize,
+    seeds: u64,
+    text_encoder: Option<PathBuf>,
+    json: Option<PathBuf>,
+    backend: Option<Backend>,
+) -> Result<()> {
     let device = backend::device(backend.unwrap_or(Backend::Cpu))?;
     let model = super::model_dir(model)?;
     let dataset = Dataset::open(&data)?;

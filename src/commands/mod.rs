@@ -1,3 +1,4 @@
+pub mod control;
 pub mod dataset;
 pub mod eval;
 pub mod generate;

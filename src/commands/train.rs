@@ -3,6 +3,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use maskcontrol_train::harness::RunOptions;
+use maskcontrol_train::regularizer::{train_regularizer, RegularizerTrainConfig};
 use maskcontrol_train::transformers::{train_mmm, train_residual, T2mTrainConfig};
 use maskcontrol_train::vq::{self, VqTrainConfig};
 
@@ -16,6 +17,9 @@ pub enum Train {
     Mmm(TrainArgs),
     /// Train the residual transformer on a trained tokenizer.
     Residual(TrainArgs),
+    /// Train the Logits Regularizer (the control branch) on a frozen tokenizer and base
+    /// masked transformer, e.g. configs/cpu/regularizer.toml.
+    Regularizer(TrainArgs),
 }
 
 #[derive(Args)]
@@ -52,6 +56,7 @@ pub fn run(cmd: Train, backend: Option<Backend>) -> Result<()> {
         Train::Vq(a) => ("vq", a),
         Train::Mmm(a) => ("mmm", a),
         Train::Residual(a) => ("residual", a),
+        Train::Regularizer(a) => ("regularizer", a),
     };
     let origin = a.config.display().to_string();
     let mut text = std::fs::read_to_string(&a.config).with_context(|| format!("{origin}: cannot read"))?;
@@ -87,6 +92,11 @@ pub fn run(cmd: Train, backend: Option<Backend>) -> Result<()> {
             let config = VqTrainConfig::parse(&text, &origin)?;
             let options = options(backend, config.run.backend.as_deref(), &a)?;
             (config.run.clone(), vq::train(&text, &config, &options)?)
+        }
+        "regularizer" => {
+            let config = RegularizerTrainConfig::parse(&text, &origin)?;
+            let options = options(backend, config.run.backend.as_deref(), &a)?;
+            (config.run.clone(), train_regularizer(&text, &config, &options)?)
         }
         _ => {
             let config = T2mTrainConfig::parse(&text, &origin)?;

@@ -10,7 +10,8 @@
 //!   `maskcontrol_pipeline::weights`);
 //! - [`harness`]: the training loop every model shares;
 //! - [`vq`]: the RVQ-VAE training loop and its evaluation;
-//! - [`t2m`], [`transformers`]: text-motion samples and the two transformers' training loops.
+//! - [`t2m`], [`transformers`]: text-motion samples and the two transformers' training loops;
+//! - [`regularizer`]: the Logits Regularizer's training loop on a frozen tokenizer and base.
 //!
 //! Model folders, weight loading, the text encoder and generation live in
 //! `maskcontrol-pipeline`, which this crate builds on.
@@ -19,6 +20,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod data;
 pub mod harness;
+pub mod regularizer;
 pub mod rng;
 pub mod schedule;
 pub mod t2m;

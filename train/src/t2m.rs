@@ -34,6 +34,9 @@ pub struct Sample {
     pub captions: Vec<usize>,
     /// Frames (a multiple of 4).
     pub frames: usize,
+    /// Raw (de-normalised) features `[frames][263]`, flattened, when loaded with them (the
+    /// regularizer's targets are the joints of each crop).
+    pub features: Option<Vec<f32>>,
 }
 
 pub struct TextMotion {
@@ -43,6 +46,8 @@ pub struct TextMotion {
     pub embeddings: Vec<f32>,
     pub dim: usize,
     pub layers: usize,
+    /// The tokenizer's down-sampling (crops are in whole tokens).
+    pub frames_per_token: usize,
 }
 
 /// A cropped, padded batch: ids `[b, n, layers]` (padding: -1), token counts, text embeddings.
@@ -51,6 +56,9 @@ pub struct Batch {
     pub lens: Vec<usize>,
     pub n: usize,
     pub text: Vec<f32>,
+    /// Raw features of each crop `[b, 4 n, 263]` (zero beyond each length), flattened, when
+    /// the samples carry them.
+    pub features: Option<Vec<f32>>,
 }
 
 impl TextMotion {
@@ -63,6 +71,7 @@ impl TextMotion {
         encoder: &TextEncoder,
         lengths: LengthRule,
         cache: Option<&Path>,
+        keep_features: bool,
         device: &Device,
     ) -> Result<Self> {
         let vq = vq.valid();
@@ -104,6 +113,7 @@ impl TextMotion {
                     tokens: ids.chunks(layers).map(<[i64]>::to_vec).collect(),
                     captions: caps,
                     frames: usable,
+                    features: keep_features.then(|| frames[..usable].iter().flatten().map(|v| *v as f32).collect()),
                 });
                 Ok(())
             };
@@ -121,7 +131,7 @@ impl TextMotion {
             )));
         }
         let embeddings = embed_cached(encoder, &captions, cache, device)?;
-        Ok(Self { samples, captions, embeddings, dim: encoder.dim(), layers: vq.num_quantizers() })
+        Ok(Self { samples, captions, embeddings, dim: encoder.dim(), layers: vq.num_quantizers(), frames_per_token: vq.downsampling() })
     }
 
     /// A random training batch: random samples, random captions, MoMask's random crops.
@@ -152,14 +162,20 @@ impl TextMotion {
         let layers = self.layers;
         let mut ids = vec![-1i64; picks.len() * n * layers];
         let mut text = Vec::with_capacity(picks.len() * self.dim);
+        let with_features = self.samples.first().is_some_and(|s| s.features.is_some());
+        let per_token = self.frames_per_token * FEATURE_DIM;
+        let mut features = with_features.then(|| vec![0.0f32; picks.len() * n * per_token]);
         for (k, (sample, caption, start, len)) in picks.iter().enumerate() {
             for t in 0..*len {
                 let token = &self.samples[*sample].tokens[start + t];
                 ids[(k * n + t) * layers..(k * n + t + 1) * layers].copy_from_slice(token);
             }
             text.extend_from_slice(&self.embeddings[caption * self.dim..(caption + 1) * self.dim]);
+            if let (Some(out), Some(src)) = (features.as_mut(), self.samples[*sample].features.as_ref()) {
+                out[k * n * per_token..(k * n + len) * per_token].copy_from_slice(&src[start * per_token..(start + len) * per_token]);
+            }
         }
-        Batch { ids, lens: picks.iter().map(|p| p.3).collect(), n, text }
+        Batch { ids, lens: picks.iter().map(|p| p.3).collect(), n, text, features }
     }
 }
 

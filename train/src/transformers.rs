@@ -85,19 +85,27 @@ impl T2mTrainConfig {
 }
 
 /// What both transformer tasks load: the frozen parts and the samples.
-struct Shared {
-    config: T2mTrainConfig,
-    normalizer: Normalizer,
-    train: TextMotion,
-    val: Option<TextMotion>,
-    text_encoder: String,
+pub(crate) struct Shared {
+    pub(crate) config: T2mTrainConfig,
+    pub(crate) normalizer: Normalizer,
+    pub(crate) train: TextMotion,
+    pub(crate) val: Option<TextMotion>,
+    pub(crate) text_encoder: String,
     /// The frozen tokenizer, as the model folder records it.
-    tokenizer: TokenizerRef,
+    pub(crate) tokenizer: TokenizerRef,
 }
 
 impl Shared {
     /// `name`: the component being trained; `codes`: how many codes it reads or predicts.
-    fn load(config: &T2mTrainConfig, name: &str, codes: usize, text_dim_expected: usize, device: &Device) -> Result<Self> {
+    /// `keep_features`: the samples keep their raw features (for targets built from them).
+    pub(crate) fn load(
+        config: &T2mTrainConfig,
+        name: &str,
+        codes: usize,
+        text_dim_expected: usize,
+        keep_features: bool,
+        device: &Device,
+    ) -> Result<Self> {
         let vq_dir = ModelDir::open(&config.data.vq)?;
         let tokenizer = vq_dir.tokenizer_ref()?;
         if tokenizer.codes != codes {
@@ -124,14 +132,26 @@ impl Shared {
         std::fs::create_dir_all(&cache).map_err(|e| TrainError::Checkpoint(format!("{}: cannot create: {e}", cache.display())))?;
         let inner = device.clone().inner();
         let lengths = LengthRule { min_frames: config.data.min_frames, max_frames: config.data.max_frames, multiple: vq.downsampling() };
-        let train = TextMotion::load(&dataset, Split::Train, &normalizer, &vq, &encoder, lengths, Some(&cache.join("train")), &inner)?;
-        let val = TextMotion::load(&dataset, Split::Val, &normalizer, &vq, &encoder, lengths, Some(&cache.join("val")), &inner).ok();
+        let train = TextMotion::load(
+            &dataset,
+            Split::Train,
+            &normalizer,
+            &vq,
+            &encoder,
+            lengths,
+            Some(&cache.join("train")),
+            keep_features,
+            &inner,
+        )?;
+        let val =
+            TextMotion::load(&dataset, Split::Val, &normalizer, &vq, &encoder, lengths, Some(&cache.join("val")), keep_features, &inner)
+                .ok();
         Ok(Self { config: config.clone(), normalizer, train, val, text_encoder: encoder.name, tokenizer })
     }
 
     /// Text embeddings with classifier-free-guidance dropout: each sample's text is zeroed
     /// with probability `p`.
-    fn text(&self, batch: &Batch, p: f64, rng: &mut rand_chacha::ChaCha8Rng, device: &Device) -> Tensor<2> {
+    pub(crate) fn text(&self, batch: &Batch, p: f64, rng: &mut rand_chacha::ChaCha8Rng, device: &Device) -> Tensor<2> {
         let keep: Vec<f32> = (0..batch.size()).map(|_| if rng.random::<f64>() < p { 0.0 } else { 1.0 }).collect();
         let keep = Tensor::<2>::from_data(TensorData::new(keep, [batch.size(), 1]), device);
         batch.text_tensor(self.train.dim, device) * keep
@@ -144,7 +164,7 @@ impl Shared {
     }
 }
 
-fn ids_tensor(ids: Vec<i64>, b: usize, n: usize, device: &Device) -> Tensor<2, Int> {
+pub(crate) fn ids_tensor(ids: Vec<i64>, b: usize, n: usize, device: &Device) -> Tensor<2, Int> {
     Tensor::from_data(TensorData::new(ids, [b, n]), device)
 }
 
@@ -168,23 +188,34 @@ pub const RESIDUAL_PRESETS: fn() -> Vec<(&'static str, ResidualTransformerConfig
 impl MmmTask {
     pub fn new(config: &T2mTrainConfig, device: &Device) -> Result<Self> {
         let model_config: MaskTransformerConfig = config::model_from_section(&config.model, &MMM_PRESETS())?;
-        let shared = Shared::load(config, MaskTransformer::NAME, model_config.num_codes, model_config.text_dim, device)?;
+        let shared = Shared::load(config, MaskTransformer::NAME, model_config.num_codes, model_config.text_dim, false, device)?;
         Ok(Self { shared, model_config })
     }
 
-    /// Corrupted input ids, labels and padding of a batch.
     fn corrupted(
         &self,
         batch: &Batch,
         uniform: &mut dyn FnMut() -> f64,
         device: &Device,
     ) -> (Tensor<2, Int>, Tensor<2, Int>, Tensor<2, Bool>) {
-        let (b, n) = (batch.size(), batch.n);
-        let pad = self.model_config.pad_id() as i64;
-        let ids = batch.layer(0, self.shared.train.layers, pad);
-        let c = corrupt(&ids, &batch.lens, n, self.model_config.num_codes, self.shared.config.loss.tokens, uniform);
-        (ids_tensor(c.input, b, n, device), ids_tensor(c.labels, b, n, device), padding_mask(&batch.lens, n, device))
+        corrupted(batch, self.shared.train.layers, &self.model_config, self.shared.config.loss.tokens, uniform, device)
     }
+}
+
+/// Corrupted input ids, labels and padding of a batch (reference §3.2), for a masked
+/// transformer of `config` over the base layer of `layers`.
+pub(crate) fn corrupted(
+    batch: &Batch,
+    layers: usize,
+    config: &MaskTransformerConfig,
+    tokens: LossTokens,
+    uniform: &mut dyn FnMut() -> f64,
+    device: &Device,
+) -> (Tensor<2, Int>, Tensor<2, Int>, Tensor<2, Bool>) {
+    let (b, n) = (batch.size(), batch.n);
+    let ids = batch.layer(0, layers, config.pad_id() as i64);
+    let c = corrupt(&ids, &batch.lens, n, config.num_codes, tokens, uniform);
+    (ids_tensor(c.input, b, n, device), ids_tensor(c.labels, b, n, device), padding_mask(&batch.lens, n, device))
 }
 
 impl Task for MmmTask {
@@ -240,7 +271,7 @@ pub struct ResidualTask {
 impl ResidualTask {
     pub fn new(config: &T2mTrainConfig, device: &Device) -> Result<Self> {
         let model_config: ResidualTransformerConfig = config::model_from_section(&config.model, &RESIDUAL_PRESETS())?;
-        let shared = Shared::load(config, ResidualTransformer::NAME, model_config.num_codes, model_config.text_dim, device)?;
+        let shared = Shared::load(config, ResidualTransformer::NAME, model_config.num_codes, model_config.text_dim, false, device)?;
         if shared.train.layers != model_config.num_quantizers {
             return Err(TrainError::Config(format!(
                 "[model] num_quantizers is {} but the tokenizer has {} layers",

@@ -15,6 +15,17 @@ pub fn pelvis_travel(joints: &Joints) -> f64 {
     joints.frames.iter().map(|p| ((p[PELVIS][0] - start[0]).powi(2) + (p[PELVIS][2] - start[2]).powi(2)).sqrt()).fold(0.0, f64::max)
 }
 
+/// Mean horizontal speed (m/s) of the pelvis along its path at `fps` frames per second.
+pub fn pelvis_speed(joints: &Joints, fps: f64) -> f64 {
+    let f = &joints.frames;
+    if f.len() < 2 {
+        return 0.0;
+    }
+    let path: f64 =
+        f.windows(2).map(|w| ((w[1][PELVIS][0] - w[0][PELVIS][0]).powi(2) + (w[1][PELVIS][2] - w[0][PELVIS][2]).powi(2)).sqrt()).sum();
+    path / ((f.len() - 1) as f64 / fps)
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Side {

@@ -90,6 +90,14 @@ impl Injections {
     }
 }
 
+/// The encoder stack of a trunk: post-LN layers with GELU, N(0, 0.02) weights.
+pub fn encoder_config(s: &TrunkSizes) -> TransformerEncoderConfig {
+    TransformerEncoderConfig::new(s.latent_dim, s.ff_size, s.num_heads, s.num_layers)
+        .with_dropout(s.dropout)
+        .with_norm_first(false)
+        .with_initializer(Initializer::Normal { mean: 0.0, std: 0.02 })
+}
+
 /// The part both of MoMask's transformers share (`input_process`, `cond_emb`, the positional
 /// encoding with its dropout, `seqTransEncoder`, the output head; reference §3.1, §4): the
 /// sequence is `[text token, extra prefix tokens..., projected embeddings + positions]`.
@@ -111,11 +119,7 @@ impl Trunk {
             input_process: linear(s.code_dim, s.latent_dim, device),
             cond_emb: linear(s.text_dim, s.latent_dim, device),
             pos_dropout: DropoutConfig::new(s.dropout).init(),
-            encoder: TransformerEncoderConfig::new(s.latent_dim, s.ff_size, s.num_heads, s.num_layers)
-                .with_dropout(s.dropout)
-                .with_norm_first(false)
-                .with_initializer(Initializer::Normal { mean: 0.0, std: 0.02 })
-                .init(device),
+            encoder: encoder_config(&s).init(device),
             head: OutputHead::new(s.latent_dim, s.head_out, device),
             latent_dim: s.latent_dim,
         }

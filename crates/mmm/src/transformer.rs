@@ -16,8 +16,9 @@ pub struct MaskTransformer {
 }
 
 impl MaskTransformerConfig {
-    pub fn init(&self, device: &Device) -> MaskTransformer {
-        let sizes = TrunkSizes {
+    /// The trunk's sizes (the regularizer copies its layers).
+    pub fn trunk_sizes(&self) -> TrunkSizes {
+        TrunkSizes {
             code_dim: self.code_dim,
             latent_dim: self.latent_dim,
             text_dim: self.text_dim,
@@ -26,7 +27,11 @@ impl MaskTransformerConfig {
             num_layers: self.num_layers,
             dropout: self.dropout,
             head_out: self.num_codes,
-        };
+        }
+    }
+
+    pub fn init(&self, device: &Device) -> MaskTransformer {
+        let sizes = self.trunk_sizes();
         MaskTransformer {
             token_emb: EmbeddingConfig::new(self.num_codes + 2, self.code_dim)
                 .with_initializer(Initializer::Normal { mean: 0.0, std: 0.02 })

@@ -13,11 +13,13 @@ use maskcontrol_mmm::generate::{
     generate_residual, padding_mask, unmask, BaseOutput, GenerationConfig, MaskedModel, NoHook, Sampling, StepHook,
 };
 use maskcontrol_mmm::{MaskTransformer, ResidualTransformer, SampleRngs};
-use maskcontrol_motion::{Features, FEATURE_DIM};
+use maskcontrol_motion::{Features, FEATURE_DIM, NUM_JOINTS};
+use maskcontrol_regularizer::{ControlBranch, ControlTargets, LogitsRegularizer, Regularized};
 use maskcontrol_rvq::{DifferentiableExpectation, RvqVae};
 
+use crate::control_file::ControlInput;
 use crate::lengths::LengthRule;
-use crate::model_dir::ModelDir;
+use crate::model_dir::{Component, ModelDir};
 use crate::tensors::floats;
 use crate::text::TextEncoder;
 use crate::{PipelineError, Result};
@@ -39,6 +41,8 @@ const CHUNK: usize = 32;
 pub struct Generator {
     mmm: MaskTransformer,
     residual: Option<ResidualTransformer>,
+    /// The Logits Regularizer and the joints its control signal carries, when the folder has one.
+    regularizer: Option<(LogitsRegularizer, Vec<usize>)>,
     decode: DifferentiableExpectation,
     encoder: TextEncoder,
     lengths: LengthRule,
@@ -67,14 +71,73 @@ impl Generator {
         let residual = if dir.has("residual") { Some(dir.load::<ResidualTransformer>(device)?.valid()) } else { None };
         let vq = dir.load::<RvqVae>(device)?.valid();
         let lengths = LengthRule::humanml3d(vq.downsampling());
+        let mmm = dir.load::<MaskTransformer>(device)?.valid();
+        let regularizer = match dir.has(ControlBranch::NAME) {
+            true => {
+                let config = dir.config::<ControlBranch>()?;
+                let branch = dir.load_as::<ControlBranch>(&config, device)?.valid();
+                Some((LogitsRegularizer::new(mmm.clone(), branch), config.joints))
+            }
+            false => None,
+        };
         Ok(Self {
-            mmm: dir.load::<MaskTransformer>(device)?.valid(),
+            mmm,
             residual,
+            regularizer,
             decode: DifferentiableExpectation::new(vq, &dir.normalizer()?, device),
             encoder,
             lengths,
             device: device.clone(),
         })
+    }
+
+    /// The joints the folder's Logits Regularizer controls; `None` without one.
+    pub fn regularizer_joints(&self) -> Option<&[usize]> {
+        self.regularizer.as_ref().map(|(_, j)| j.as_slice())
+    }
+
+    /// Raw features of one motion per request, steered towards each request's control targets
+    /// by the Logits Regularizer when `regularize` and the folder has one (else the plain
+    /// base: text only). Targets are in the canonical start frame (see
+    /// [`ControlInput::start_offset`]; the caller shifts them and the result).
+    pub fn generate_controlled(
+        &self,
+        requests: &[Request],
+        controls: &[ControlInput],
+        config: &GenerationConfig,
+        regularize: bool,
+    ) -> Result<Vec<Features>> {
+        assert_eq!(requests.len(), controls.len(), "one control input per request");
+        for (r, c) in requests.iter().zip(controls) {
+            c.check_length(r.frames, &format!("the control of \"{}\"", r.text))?;
+        }
+        let Some((model, joints)) = self.regularizer.as_ref().filter(|_| regularize) else {
+            return self.generate(requests, config);
+        };
+        self.check_requests(requests)?;
+        let frames = self.lengths.canvas_tokens() * self.lengths.multiple;
+        let mut out = Vec::with_capacity(requests.len());
+        for (chunk, controls) in requests.chunks(CHUNK).zip(controls.chunks(CHUNK)) {
+            let targets = self.targets(controls, frames);
+            let regularized = Regularized { model, des: &self.decode, targets: &targets, joints, temperature: 1.0 };
+            out.extend(self.generate_chunk(&regularized, &mut NoHook, chunk, config)?);
+        }
+        Ok(out)
+    }
+
+    /// Control targets `[b, frames, 22, 3]` on the canvas.
+    fn targets(&self, controls: &[ControlInput], frames: usize) -> ControlTargets {
+        let (mut positions, mut mask) = (Vec::new(), Vec::new());
+        for c in controls {
+            let (p, m) = c.dense(frames);
+            positions.extend(p);
+            mask.extend(m);
+        }
+        let b = controls.len();
+        ControlTargets::new(
+            Tensor::from_data(TensorData::new(positions, [b, frames, NUM_JOINTS, 3]), &self.device),
+            Tensor::from_data(TensorData::new(mask, [b, frames, NUM_JOINTS]), &self.device),
+        )
     }
 
     /// The lengths this model generates.
@@ -115,6 +178,15 @@ impl Generator {
         requests: &[Request],
         config: &GenerationConfig,
     ) -> Result<Vec<Features>> {
+        self.check_requests(requests)?;
+        let mut out = Vec::with_capacity(requests.len());
+        for chunk in requests.chunks(CHUNK) {
+            out.extend(self.generate_chunk(model, hook, chunk, config)?);
+        }
+        Ok(out)
+    }
+
+    fn check_requests(&self, requests: &[Request]) -> Result<()> {
         for r in requests {
             if r.text.trim().is_empty() {
                 return Err(PipelineError::Input("a prompt's text is empty".into()));
@@ -123,11 +195,7 @@ impl Generator {
                 return Err(PipelineError::Input(format!("\"{}\": {problem}", r.text)));
             }
         }
-        let mut out = Vec::with_capacity(requests.len());
-        for chunk in requests.chunks(CHUNK) {
-            out.extend(self.generate_chunk(model, hook, chunk, config)?);
-        }
-        Ok(out)
+        Ok(())
     }
 
     fn generate_chunk(

@@ -28,6 +28,7 @@ use maskcontrol_data::fsutil::{read_text, temporary_sibling, write_text_atomic};
 use maskcontrol_data::humanml3d::{read_normalizer, write_normalizer};
 use maskcontrol_mmm::{MaskTransformer, MaskTransformerConfig, ResidualTransformer, ResidualTransformerConfig};
 use maskcontrol_motion::Normalizer;
+use maskcontrol_regularizer::{ControlBranch, LogitsRegularizerConfig};
 use maskcontrol_rvq::{RvqVae, RvqVaeConfig};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -105,6 +106,26 @@ impl Component for ResidualTransformer {
     }
 }
 
+impl Component for ControlBranch {
+    const NAME: &'static str = "regularizer";
+    type Config = LogitsRegularizerConfig;
+    fn build(config: &LogitsRegularizerConfig, device: &Device) -> Self {
+        config.init(device)
+    }
+    fn codes(config: &LogitsRegularizerConfig) -> Option<usize> {
+        Some(config.base.num_codes)
+    }
+}
+
+/// Record in `root`'s manifest that component `name` was trained on the masked transformer
+/// whose weights hash to `sha256`.
+pub fn set_base(root: &Path, name: &str, sha256: &str) -> Result<()> {
+    let mut manifest = read_manifest(root)?;
+    let entry = manifest.components.get_mut(name).ok_or_else(|| model_error(&root.join(MANIFEST), format!("no component '{name}'")))?;
+    entry.base = Some(sha256.to_string());
+    write_manifest(root, &manifest)
+}
+
 /// One component's files and provenance.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct ComponentEntry {
@@ -116,6 +137,10 @@ pub struct ComponentEntry {
     /// The tokenizer this component was trained on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tokenizer: Option<TokenizerRef>,
+    /// SHA-256 of the masked transformer's weights this component was trained on (the Logits
+    /// Regularizer steers that base and no other).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base: Option<String>,
 }
 
 /// Which tokenizer a component was trained on.
@@ -179,6 +204,18 @@ impl Manifest {
                 ));
             } else if trained_on.codes != vq.codes {
                 problems.push(format!("'{name}' expects {} codes, the folder's tokenizer has {}", trained_on.codes, vq.codes));
+            }
+        }
+        let base = self.components.get(MaskTransformer::NAME).and_then(|e| e.sha256.as_deref());
+        for (name, entry) in &self.components {
+            if let (Some(trained_on), Some(base)) = (&entry.base, base) {
+                if trained_on != base {
+                    problems.push(format!(
+                        "'{name}' was trained on the masked transformer {}, but the folder's 'mmm' is {}; retrain '{name}' on this one",
+                        &trained_on[..trained_on.len().min(12)],
+                        &base[..base.len().min(12)]
+                    ));
+                }
             }
         }
         problems
@@ -453,7 +490,8 @@ pub fn write_component<C: Component>(
 ) -> Result<()> {
     let name = C::NAME;
     let mut manifest = writable_manifest(root)?.unwrap_or_else(Manifest::empty);
-    let entry = ComponentEntry { config: format!("{name}.json"), weights: format!("{name}.safetensors"), sha256: None, tokenizer };
+    let entry =
+        ComponentEntry { config: format!("{name}.json"), weights: format!("{name}.safetensors"), sha256: None, tokenizer, base: None };
     manifest.components.insert(name.to_string(), entry.clone());
     manifest.trained = Some(name.to_string());
     // Refused before anything is written: a new tokenizer would orphan every component trained
@@ -490,7 +528,7 @@ pub fn pack(runs: &[PathBuf], out: &Path) -> Result<Vec<String>> {
     build_in_place_of(out, "partial", |staging| {
         let mut packed = Vec::new();
         std::fs::create_dir_all(staging.join("training")).map_err(|e| model_error(staging, format!("cannot create: {e}")))?;
-        for component in [RvqVae::NAME, MaskTransformer::NAME, ResidualTransformer::NAME] {
+        for component in [RvqVae::NAME, MaskTransformer::NAME, ResidualTransformer::NAME, ControlBranch::NAME] {
             let holders: Vec<(&PathBuf, ModelDir)> =
                 runs.iter().filter_map(|r| ModelDir::open(r).ok().map(|d| (r, d))).filter(|(_, d)| d.has(component)).collect();
             let trainer = holders.iter().rev().find(|(_, d)| d.trained_here(component));

@@ -4,8 +4,8 @@
 //! mirror). The same checks on the ground-truth clips show that they are fair.
 
 use maskcontrol_data::bandai::parse_bandai_name;
-use maskcontrol_data::humanml3d::{Dataset, Split};
-use maskcontrol_eval::physical::{check, expectation_of_label, Check, Expectation, Side};
+use maskcontrol_data::humanml3d::{Dataset, Split, FPS};
+use maskcontrol_eval::physical::{check, expectation_of_label, pelvis_speed, Check, Expectation, Side};
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::recover_from_ric;
 use serde::Serialize;
@@ -89,4 +89,75 @@ pub fn run(generator: &Generator, dataset: &Dataset, cases: &[Case], seeds: &[u6
     let generated_pass_rate = results.iter().flat_map(|r| &r.generated).filter(|c| c.pass).count() as f64 / total;
     let ground_truth_pass_rate = results.iter().filter(|r| r.ground_truth.pass).count() as f64 / results.len().max(1) as f64;
     Ok(Report { seeds: seeds.to_vec(), results, generated_pass_rate, ground_truth_pass_rate })
+}
+
+/// One walking clip: its pelvis speed and the generated ones for its first caption.
+#[derive(Clone, Debug, Serialize)]
+pub struct WalkSpeed {
+    pub clip: String,
+    pub caption: String,
+    pub frames: usize,
+    /// m/s, over the clip's first `frames` frames.
+    pub truth: f64,
+    /// m/s, one per seed.
+    pub generated: Vec<f64>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct WalkSpeedReport {
+    pub seeds: Vec<u64>,
+    pub results: Vec<WalkSpeed>,
+    pub truth_median: f64,
+    pub generated_median: f64,
+    /// `generated_median / truth_median`.
+    pub ratio: f64,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let m = v.len() / 2;
+    if v.len() % 2 == 1 {
+        v[m]
+    } else {
+        (v[m - 1] + v[m]) / 2.0
+    }
+}
+
+/// Do generated walks go as fast as the real ones? Every straight-walk clip of `split`
+/// (Bandai-Namco `_walk_` clips, not the mirrored copies) prompted with its first caption at its
+/// own length (at most the canvas), against the clip's own pelvis speed over the same frames.
+pub fn walk_speeds(
+    generator: &Generator,
+    dataset: &Dataset,
+    split: Split,
+    seeds: &[u64],
+    config: &GenerationConfig,
+) -> Result<WalkSpeedReport> {
+    let lengths = generator.lengths();
+    let mut cases = Vec::new();
+    for id in dataset.ids(split)?.into_iter().filter(|id| !id.starts_with('M') && id.contains("_walk_")) {
+        let Some(caption) = dataset.captions(&id)?.into_iter().next() else { continue };
+        let frames = lengths.nearest(dataset.features(&id)?.len().min(lengths.max_frames));
+        cases.push((id, caption.text, frames));
+    }
+    let requests: Vec<Request> = seeds
+        .iter()
+        .flat_map(|seed| cases.iter().map(move |(_, text, frames)| Request { text: text.clone(), frames: *frames, seed: *seed }))
+        .collect();
+    let mut generated: Vec<Vec<f64>> = vec![Vec::new(); cases.len()];
+    for (i, motion) in generator.generate(&requests, config)?.iter().enumerate() {
+        generated[i % cases.len()].push(pelvis_speed(&recover_from_ric(motion), FPS));
+    }
+    let mut results = Vec::with_capacity(cases.len());
+    for ((clip, caption, frames), generated) in cases.into_iter().zip(generated) {
+        let mut joints = dataset.joints(&clip)?;
+        joints.frames.truncate(frames);
+        results.push(WalkSpeed { truth: pelvis_speed(&joints, FPS), clip, caption, frames, generated });
+    }
+    let truth_median = median(results.iter().map(|r| r.truth).collect());
+    let generated_median = median(results.iter().flat_map(|r| r.generated.iter().copied()).collect());
+    Ok(WalkSpeedReport { seeds: seeds.to_vec(), results, truth_median, generated_median, ratio: generated_median / truth_median })
 }

@@ -1,0 +1,217 @@
+//! Training the Logits Regularizer (`train regularizer`; reference §5.3): the tokenizer and the
+//! base masked transformer frozen, the control branch trained on
+//! `xent * cross-entropy + ctrl * L1(decoded joints, targets)`.
+
+use std::path::Path;
+
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use maskcontrol_mmm::masking::{cross_entropy, LossTokens};
+use maskcontrol_mmm::{MaskTransformer, MaskTransformerConfig};
+use maskcontrol_motion::tensor::recover_from_ric;
+use maskcontrol_motion::FEATURE_DIM;
+use maskcontrol_pipeline::model_dir::{copy_component, set_base, set_text_encoder, write_component, Component, ModelDir};
+use maskcontrol_regularizer::masks::sample_masks;
+use maskcontrol_regularizer::signal::current_from_ids;
+use maskcontrol_regularizer::{control_signal, ControlBranch, ControlMode, ControlTargets, LogitsRegularizerConfig};
+use maskcontrol_rvq::DifferentiableExpectation;
+use rand::RngExt;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{self, OptimSection, RunSection};
+use crate::harness::{self, RunOptions, Step, Task, TrainSummary};
+use crate::rng::{generator, Stream};
+use crate::t2m::Batch;
+use crate::transformers::{corrupted, Shared, T2mData, T2mTrainConfig};
+use crate::{Result, TrainError};
+
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RegularizerLoss {
+    /// Weight of the cross-entropy on all tokens ("Logits Consistency Loss").
+    pub xent: f64,
+    /// Weight of the L1 control loss through the differentiable expectation ("Motion
+    /// Consistency Loss").
+    pub ctrl: f64,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ControlSection {
+    /// How each sample's controlled joints and frames are drawn.
+    pub mode: ControlMode,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RegularizerTrainConfig {
+    /// A preset (`paper`, `paper-trajectory`, `cpu`, `tiny`) and overrides of the branch's
+    /// sizes; the base's sizes come from the model folder.
+    #[serde(default)]
+    pub model: toml::Table,
+    /// `vq` names the model folder holding the tokenizer and the base masked transformer.
+    pub data: T2mData,
+    pub control: ControlSection,
+    pub loss: RegularizerLoss,
+    pub optim: OptimSection,
+    pub run: RunSection,
+}
+
+impl RegularizerTrainConfig {
+    pub fn parse(text: &str, origin: &str) -> Result<Self> {
+        let c: Self = config::parse(text, origin)?;
+        if c.data.batch_size == 0 || c.run.iterations == 0 {
+            return Err(TrainError::Config(format!("{origin}: batch_size and iterations must be positive")));
+        }
+        Ok(c)
+    }
+}
+
+pub const REGULARIZER_PRESETS: fn() -> Vec<(&'static str, LogitsRegularizerConfig)> = || {
+    vec![
+        ("paper", LogitsRegularizerConfig::paper()),
+        ("paper-trajectory", LogitsRegularizerConfig::paper_trajectory()),
+        ("cpu", LogitsRegularizerConfig::cpu()),
+        ("tiny", LogitsRegularizerConfig::tiny()),
+    ]
+};
+
+/// The regularizer as a [`Task`]: the model the optimiser sees is the branch alone.
+pub struct RegularizerTask {
+    shared: Shared,
+    config: RegularizerTrainConfig,
+    model_config: LogitsRegularizerConfig,
+    /// Frozen (no gradients, dropout off; reference §5.3 runs it in eval mode).
+    base: MaskTransformer,
+    des: DifferentiableExpectation,
+    base_sha256: String,
+}
+
+impl RegularizerTask {
+    pub fn new(config: &RegularizerTrainConfig, device: &Device) -> Result<Self> {
+        let folder = ModelDir::open(&config.data.vq)?;
+        folder.check_consistency()?;
+        let base_config: MaskTransformerConfig = folder.config::<MaskTransformer>()?;
+        let mut model_config: LogitsRegularizerConfig = config::model_from_section(&config.model, &REGULARIZER_PRESETS())?;
+        model_config.base = base_config.clone();
+        if model_config.joints.is_empty() || model_config.joints.iter().any(|j| *j >= 22) {
+            return Err(TrainError::Config(format!("[model] joints {:?}: give HumanML3D joint indices 0..=21", model_config.joints)));
+        }
+        let t2m = T2mTrainConfig {
+            model: Default::default(),
+            data: config.data.clone(),
+            optim: config.optim.clone(),
+            loss: Default::default(),
+            run: config.run.clone(),
+        };
+        let shared = Shared::load(&t2m, ControlBranch::NAME, base_config.num_codes, base_config.text_dim, true, device)?;
+        let base = folder.load::<MaskTransformer>(device)?.freeze();
+        let des = DifferentiableExpectation::new(folder.load_vq(device)?, &shared.normalizer, device);
+        let base_sha256 = folder.entry(MaskTransformer::NAME)?.sha256.clone().map_or_else(
+            || maskcontrol_pipeline::weights::sha256_file(&folder.root.join(&folder.entry(MaskTransformer::NAME)?.weights)),
+            Ok,
+        )?;
+        Ok(Self { shared, config: config.clone(), model_config, base, des, base_sha256 })
+    }
+
+    /// Targets `[b, 4 n, 22, 3]`: the joints of each crop (recovered from the crop itself, so
+    /// each starts at the origin as the generated motion does), and their control mask.
+    fn targets(&self, batch: &Batch, uniform: &mut dyn FnMut() -> f64, device: &Device) -> ControlTargets {
+        let per = self.shared.train.frames_per_token;
+        let (b, frames) = (batch.size(), batch.n * per);
+        let features = batch.features.clone().expect("the regularizer's samples keep their features");
+        let joints = recover_from_ric(Tensor::from_data(TensorData::new(features, [b, frames, FEATURE_DIM]), device));
+        let lengths: Vec<usize> = batch.lens.iter().map(|l| l * per).collect();
+        let max_frames = self.shared.config.data.max_frames;
+        let mask = sample_masks(self.config.control.mode, &lengths, frames, &self.model_config.joints, max_frames, uniform);
+        ControlTargets::new(joints, Tensor::from_data(TensorData::new(mask, [b, frames, 22]), device))
+    }
+
+    /// The loss terms of one batch: (cross-entropy, accuracy, control L1 in metres).
+    fn losses(
+        &self,
+        frozen: (&MaskTransformer, &DifferentiableExpectation),
+        branch: &ControlBranch,
+        batch: &Batch,
+        rng: &mut rand_chacha::ChaCha8Rng,
+        device: &Device,
+    ) -> (Tensor<1>, Tensor<1>, Tensor<1>) {
+        let (base, des) = frozen;
+        let (input, labels, padding) =
+            corrupted(batch, self.shared.train.layers, &self.model_config.base, LossTokens::All, &mut || rng.random::<f64>(), device);
+        let targets = self.targets(batch, &mut || rng.random::<f64>(), device);
+        let signal = control_signal(&targets, current_from_ids(des, input.clone()), &self.model_config.joints);
+        // No text dropout: the reference trains the branch with the model in eval mode.
+        let text = batch.text_tensor(self.shared.train.dim, device);
+        let logits = branch.logits(base, base.embed_ids(input), text, padding.clone(), signal);
+        let joints = des.joints_of_logits(logits.clone(), None, &padding, 1.0, None);
+        let w = targets.weights();
+        let l1 = ((joints - targets.positions.clone()).abs() * w.clone()).sum() / (w.sum() * 3.0).clamp_min(1.0);
+        let (ce, accuracy) = cross_entropy(logits, labels);
+        (ce, accuracy, l1)
+    }
+}
+
+impl Task for RegularizerTask {
+    type Model = ControlBranch;
+
+    fn init(&self, device: &Device) -> Result<ControlBranch> {
+        Ok(ControlBranch::from_base(&self.base, &self.model_config, device))
+    }
+
+    fn step(&self, model: &ControlBranch, iteration: u64, seed: u64, device: &Device) -> Result<Step<ControlBranch>> {
+        let batch = self.shared.train.random_batch(&mut generator(seed, iteration, Stream::Data), self.shared.config.data.batch_size);
+        let mut rng = generator(seed, iteration, Stream::Model);
+        let (ce, accuracy, l1) = self.losses((&self.base, &self.des), model, &batch, &mut rng, device);
+        let loss = ce.clone() * self.config.loss.xent + l1.clone() * self.config.loss.ctrl;
+        Ok(Step { loss, logs: vec![("accuracy", accuracy), ("cross_entropy", ce.detach()), ("control_l1", l1.detach())], after: None })
+    }
+
+    fn validate(&self, model: &ControlBranch, device: &Device) -> Result<Option<(serde_json::Value, String)>> {
+        let Some(val) = &self.shared.val else { return Ok(None) };
+        let model = model.valid();
+        let inner = device.clone().inner();
+        let (base, des) =
+            (self.base.valid(), DifferentiableExpectation::new(self.des.tokenizer().valid(), &self.shared.normalizer, &inner));
+        // The same corruption and masks at every validation.
+        let mut rng = generator(0, 0, Stream::Model);
+        let (mut ce, mut acc, mut l1, mut count) = (0.0, 0.0, 0.0, 0.0);
+        for batch in val.fixed_batches(32) {
+            let (c, a, l) = self.losses((&base, &des), &model, &batch, &mut rng, &inner);
+            let w = batch.size() as f64;
+            ce += c.into_scalar::<f32>() as f64 * w;
+            acc += a.into_scalar::<f32>() as f64 * w;
+            l1 += l.into_scalar::<f32>() as f64 * w;
+            count += w;
+        }
+        let (ce, acc, l1) = (ce / count, acc / count, l1 / count);
+        Ok(Some((
+            serde_json::json!({ "cross_entropy": ce, "accuracy": acc, "control_l1_m": l1, "samples": val.samples.len() }),
+            format!("val cross-entropy {ce:.3}, accuracy {:.1}%, control L1 {:.1} mm", acc * 100.0, l1 * 1000.0),
+        )))
+    }
+
+    fn save(&self, out: &Path, model: &ControlBranch) -> Result<()> {
+        let from = &self.config.data.vq;
+        copy_component(from, out, "vq")?;
+        copy_component(from, out, MaskTransformer::NAME)?;
+        if ModelDir::open(from)?.has("residual") {
+            copy_component(from, out, "residual")?;
+        }
+        write_component(
+            out,
+            &self.model_config,
+            model,
+            &self.shared.normalizer,
+            Some(&self.config.data.dataset),
+            Some(self.shared.tokenizer.clone()),
+        )?;
+        set_base(out, ControlBranch::NAME, &self.base_sha256)?;
+        Ok(set_text_encoder(out, &self.shared.text_encoder, self.shared.train.dim)?)
+    }
+}
+
+pub fn train_regularizer(text: &str, config: &RegularizerTrainConfig, options: &RunOptions) -> Result<TrainSummary> {
+    let task = RegularizerTask::new(config, &options.device)?;
+    harness::train(&task, text, &config.optim, &config.run, options)
+}
