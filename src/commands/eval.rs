@@ -34,6 +34,32 @@ pub enum Eval {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Control error against real motions' joints (the clips' own ground truth as targets), with
+    /// and without the Logits Regularizer, on the same clips and seeds.
+    Control {
+        /// Model folder with a regularizer [default: $MASKCONTROL_HOME/models/cpu].
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// HumanML3D-layout dataset.
+        #[arg(long)]
+        data: PathBuf,
+        #[arg(long, value_enum, default_value_t = SplitArg::Test)]
+        split: SplitArg,
+        /// Clips per protocol, spread over the split.
+        #[arg(long, default_value_t = 200)]
+        clips: usize,
+        /// `pelvis`, `random-joint`, `cross`, or `all`.
+        #[arg(long, default_value = "all")]
+        protocol: String,
+        /// Seed of the target draws; clip k is generated with seed + k.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        text_encoder: Option<PathBuf>,
+        /// Write the full report as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Median pelvis speed of generated walks against the ground-truth walks of the same
     /// captions (every straight-walk clip of the split, its first caption, its length).
     WalkSpeed {
@@ -51,6 +77,12 @@ pub enum Eval {
         /// Classifier-free guidance scale of the base layer.
         #[arg(long, default_value_t = 4.0)]
         cfg: f64,
+        /// Softmax temperature of the base layer's sampling and decoding.
+        #[arg(long, default_value_t = 1.0)]
+        temperature: f64,
+        /// `soft` (MaskControl's sampler) or `ids` (MoMask's).
+        #[arg(long, default_value = "soft")]
+        sampling: String,
         #[arg(long)]
         text_encoder: Option<PathBuf>,
         /// Write the full report as JSON.
@@ -64,10 +96,69 @@ pub fn run(cmd: Eval, backend: Option<Backend>) -> Result<()> {
         Eval::TextChecks { model, data, split, per_category, seeds, text_encoder, json } => {
             text_checks(model, data, split, per_category, seeds, text_encoder, json, backend)
         }
-        Eval::WalkSpeed { model, data, split, seeds, cfg, text_encoder, json } => {
-            walk_speed(model, data, split, seeds, cfg, text_encoder, json, backend)
+        Eval::Control { model, data, split, clips, protocol, seed, text_encoder, json } => {
+            control(model, data, split, clips, &protocol, seed, text_encoder, json, backend)
+        }
+        Eval::WalkSpeed { model, data, split, seeds, cfg, temperature, sampling, text_encoder, json } => {
+            let config = match sampling.as_str() {
+                "soft" => GenerationConfig::default(),
+                "ids" => GenerationConfig::momask(),
+                other => anyhow::bail!("--sampling must be soft or ids, not '{other}'"),
+            };
+            let config = GenerationConfig { cond_scale: cfg, temperature, ..config };
+            walk_speed(model, data, split, seeds, config, text_encoder, json, backend)
         }
     }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn control(
+    model: Option<PathBuf>,
+    data: PathBuf,
+    split: SplitArg,
+    clips: usize,
+    protocol: &str,
+    seed: u64,
+    text_encoder: Option<PathBuf>,
+    json: Option<PathBuf>,
+    backend: Option<Backend>,
+) -> Result<()> {
+    use maskcontrol_pipeline::control_eval::{self, Protocol};
+    let protocols = match protocol {
+        "pelvis" => vec![Protocol::Pelvis],
+        "random-joint" => vec![Protocol::RandomJoint],
+        "cross" => vec![Protocol::Cross],
+        "all" => vec![Protocol::Pelvis, Protocol::RandomJoint, Protocol::Cross],
+        other => anyhow::bail!("--protocol must be pelvis, random-joint, cross or all, not '{other}'"),
+    };
+    let device = backend::device(backend.unwrap_or(Backend::Cpu))?;
+    let model = super::model_dir(model)?;
+    let dataset = Dataset::open(&data)?;
+    let generator = Generator::load(&model, &super::text_encoder_dir(text_encoder)?, &device)?;
+    if generator.regularizer_joints().is_none() {
+        anyhow::bail!("{}: the model folder has no Logits Regularizer to evaluate", model.display());
+    }
+    let mut reports = Vec::new();
+    println!("{:<13} {:>6} {:>22} {:>22}", "protocol", "clips", "regularizer: err / >50cm", "base: err / >50cm");
+    for p in protocols {
+        let cases = control_eval::cases(&dataset, split.into(), clips, p, seed, &generator)?;
+        let report = control_eval::run(&generator, p, cases, seed, &GenerationConfig::default())?;
+        let (r, b) = (&report.regularized_summary, &report.base_summary);
+        println!(
+            "{:<13} {:>6} {:>12.3} m / {:>4.1}% {:>12.3} m / {:>4.1}%",
+            format!("{p:?}"),
+            report.cases.len(),
+            r.control_error,
+            r.missed_50cm * 100.0,
+            b.control_error,
+            b.missed_50cm * 100.0
+        );
+        reports.push(report);
+    }
+    if let Some(path) = json {
+        maskcontrol_data::fsutil::write_text_atomic(&path, &serde_json::to_string_pretty(&reports)?)?;
+    }
+    Ok(())
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -76,7 +167,7 @@ fn walk_speed(
     data: PathBuf,
     split: SplitArg,
     seeds: u64,
-    cfg: f64,
+    config: GenerationConfig,
     text_encoder: Option<PathBuf>,
     json: Option<PathBuf>,
     backend: Option<Backend>,
@@ -86,7 +177,6 @@ fn walk_speed(
     let dataset = Dataset::open(&data)?;
     let generator = Generator::load(&model, &super::text_encoder_dir(text_encoder)?, &device)?;
     let seeds: Vec<u64> = (0..seeds).map(|s| 100 + s).collect();
-    let config = GenerationConfig { cond_scale: cfg, ..GenerationConfig::default() };
     let report = text_checks::walk_speeds(&generator, &dataset, split.into(), &seeds, &config)?;
     if report.results.is_empty() {
         anyhow::bail!("{}: no straight-walk clips in that split", data.display());

@@ -61,13 +61,18 @@ fn check_shape_product(header: &[u8]) -> std::result::Result<(), String> {
     if close < open {
         return Ok(());
     }
-    let dims: Option<Vec<u64>> =
+    // i128, so that `-0` (which npyz reads as 0) is seen too. npyz multiplies dimensions (and
+    // the element size) in more than one order, so the product of the non-zero ones, times 8,
+    // must fit: then every running product does, whatever the order and wherever a 0 sits.
+    let dims: Option<Vec<i128>> =
         after[open + 1..close].split(',').map(str::trim).filter(|d| !d.is_empty()).map(|d| d.parse().ok()).collect();
-    match dims {
-        Some(dims) if dims.iter().try_fold(1u64, |n, d| n.checked_mul(*d)).is_none() => {
-            Err(format!("the header declares shape {dims:?}, more data than any file holds"))
-        }
-        _ => Ok(()),
+    let Some(dims) = dims else { return Ok(()) };
+    if dims.iter().any(|d| *d < 0 || *d > u64::MAX as i128) {
+        return Err(format!("the header declares shape {dims:?}, with a dimension that is not a count"));
+    }
+    match dims.iter().filter(|d| **d != 0).try_fold(8u64, |n, d| n.checked_mul(*d as u64)) {
+        None => Err(format!("the header declares shape {dims:?}, more data than any file holds")),
+        Some(_) => Ok(()),
     }
 }
 

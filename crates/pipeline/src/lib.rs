@@ -6,6 +6,8 @@
 //! - [`weights`]: safetensors save/load with shape checks, atomic writes;
 //! - [`text`]: the frozen sentence encoder (all-MiniLM-L6-v2 or CLIP's text transformer) from a
 //!   Hugging Face folder;
+//! - [`control_eval`]: control error against real motions' joints, with and without the
+//!   Logits Regularizer;
 //! - [`control_file`]: control inputs (a versioned JSON file or a dense `.npy`), with errors
 //!   that name the file and the problem;
 //! - [`generator`]: text -> base tokens -> residual tokens -> latent -> joints, on a fixed
@@ -17,6 +19,7 @@
 //!
 //! The training crate builds on this one, never the reverse.
 
+pub mod control_eval;
 pub mod control_file;
 pub mod generator;
 pub mod home;
