@@ -111,6 +111,28 @@ pub fn run(cmd: Eval, backend: Option<Backend>) -> Result<()> {
     }
 }
 
+/// The model folder, the dataset and a generator on the chosen backend.
+fn load(
+    model: Option<PathBuf>,
+    data: &std::path::Path,
+    text_encoder: Option<PathBuf>,
+    backend: Option<Backend>,
+) -> Result<(PathBuf, Dataset, Generator)> {
+    let device = backend::device(backend.unwrap_or(Backend::Cpu))?;
+    let model = super::model_dir(model)?;
+    let dataset = Dataset::open(data)?;
+    let generator = Generator::load(&model, &super::text_encoder_dir(text_encoder)?, &device)?;
+    Ok((model, dataset, generator))
+}
+
+/// The full report as JSON, when asked for.
+fn write_json<T: serde::Serialize>(json: Option<PathBuf>, report: &T) -> Result<()> {
+    if let Some(path) = json {
+        maskcontrol_data::fsutil::write_text_atomic(&path, &serde_json::to_string_pretty(report)?)?;
+    }
+    Ok(())
+}
+
 #[allow(clippy::too_many_arguments)]
 fn control(
     model: Option<PathBuf>,
@@ -131,10 +153,7 @@ fn control(
         "all" => vec![Protocol::Pelvis, Protocol::RandomJoint, Protocol::Cross],
         other => anyhow::bail!("--protocol must be pelvis, random-joint, cross or all, not '{other}'"),
     };
-    let device = backend::device(backend.unwrap_or(Backend::Cpu))?;
-    let model = super::model_dir(model)?;
-    let dataset = Dataset::open(&data)?;
-    let generator = Generator::load(&model, &super::text_encoder_dir(text_encoder)?, &device)?;
+    let (model, dataset, generator) = load(model, &data, text_encoder, backend)?;
     if generator.regularizer_joints().is_none() {
         anyhow::bail!("{}: the model folder has no Logits Regularizer to evaluate", model.display());
     }
@@ -155,10 +174,7 @@ fn control(
         );
         reports.push(report);
     }
-    if let Some(path) = json {
-        maskcontrol_data::fsutil::write_text_atomic(&path, &serde_json::to_string_pretty(&reports)?)?;
-    }
-    Ok(())
+    write_json(json, &reports)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -172,10 +188,7 @@ fn walk_speed(
     json: Option<PathBuf>,
     backend: Option<Backend>,
 ) -> Result<()> {
-    let device = backend::device(backend.unwrap_or(Backend::Cpu))?;
-    let model = super::model_dir(model)?;
-    let dataset = Dataset::open(&data)?;
-    let generator = Generator::load(&model, &super::text_encoder_dir(text_encoder)?, &device)?;
+    let (_, dataset, generator) = load(model, &data, text_encoder, backend)?;
     let seeds: Vec<u64> = (0..seeds).map(|s| 100 + s).collect();
     let report = text_checks::walk_speeds(&generator, &dataset, split.into(), &seeds, &config)?;
     if report.results.is_empty() {
@@ -195,10 +208,7 @@ fn walk_speed(
         report.results.len(),
         seeds.len()
     );
-    if let Some(path) = json {
-        maskcontrol_data::fsutil::write_text_atomic(&path, &serde_json::to_string_pretty(&report)?)?;
-    }
-    Ok(())
+    write_json(json, &report)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -212,11 +222,7 @@ fn text_checks(
     json: Option<PathBuf>,
     backend: Option<Backend>,
 ) -> Result<()> {
-    let device = backend::device(backend.unwrap_or(Backend::Cpu))?;
-    let model = super::model_dir(model)?;
-    let dataset = Dataset::open(&data)?;
-    let encoder = super::text_encoder_dir(text_encoder)?;
-    let generator = Generator::load(&model, &encoder, &device)?;
+    let (_, dataset, generator) = load(model, &data, text_encoder, backend)?;
     let cases = text_checks::select(&dataset, split.into(), per_category, generator.lengths())?;
     if cases.is_empty() {
         anyhow::bail!("{}: no walk / wave / raise-hand clips in that split", data.display());
@@ -242,8 +248,5 @@ fn text_checks(
         seeds.len(),
         report.ground_truth_pass_rate * 100.0
     );
-    if let Some(path) = json {
-        maskcontrol_data::fsutil::write_text_atomic(&path, &serde_json::to_string_pretty(&report)?)?;
-    }
-    Ok(())
+    write_json(json, &report)
 }
