@@ -7,7 +7,10 @@
 #                                         default target/debug/maskcontrol)
 #
 # Generation draws its random numbers on the host, so every backend gets the same ones and the
-# joints must agree within 1e-3 m; the training step starts from the committed tokenizer
+# joints must agree within 5e-3 m (the pelvis path integrates per-frame velocities, so float
+# rounding grows along the motion: with the retrained models/cpu an 80-frame walk differs by up to
+# 2.5e-3 m on ndarray and 3.4e-3 m on wgpu, mean 5e-4 to 8e-4 m; a wrong kernel moves joints by
+# centimetres to metres); the training step starts from the committed tokenizer
 # (models/cpu-tokenizer) with argmin codes and no dropout, so its loss and the validation MPJPE
 # of the updated encoder and decoder (the unquantized latent) must agree within 1e-3 (relative).
 # The quantized MPJPE is printed but not compared: a weight difference of float rounding can
@@ -61,7 +64,7 @@ status=0
 for backend in $backends; do
   echo "== $backend"
   if ! generate "$backend"; then echo "  generation failed on $backend"; status=1; continue; fi
-  "$bin" motion compare "$work/gen-cpu/joints.npy" "$work/gen-$backend/joints.npy" --max-diff 1e-3 | sed 's/^/  /' || status=1
+  "$bin" motion compare "$work/gen-cpu/joints.npy" "$work/gen-$backend/joints.npy" --max-diff 5e-3 | sed 's/^/  /' || status=1
   if ! out="$(train_step "$backend")"; then echo "  the training step failed on $backend"; status=1; continue; fi
   read -r loss mpjpe quantized <<<"$out"
   agree "$cpu_loss" "$loss" "loss of the step" || status=1
