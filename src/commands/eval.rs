@@ -1,7 +1,7 @@
 use std::path::PathBuf;
 
 use anyhow::Result;
-use clap::Subcommand;
+use clap::{Args, Subcommand};
 use maskcontrol_data::humanml3d::Dataset;
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_pipeline::{text_checks, Generator};
@@ -9,17 +9,29 @@ use maskcontrol_pipeline::{text_checks, Generator};
 use crate::backend::{self, Backend};
 use crate::commands::vq::SplitArg;
 
+/// What every evaluation reads and writes.
+#[derive(Args)]
+pub struct EvalIo {
+    /// Model folder [default: $MASKCONTROL_HOME/models/cpu].
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// HumanML3D-layout dataset (Bandai-Namco clip names for text-checks and walk-speed).
+    #[arg(long)]
+    data: PathBuf,
+    #[arg(long)]
+    text_encoder: Option<PathBuf>,
+    /// Write the full report as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
 #[derive(Subcommand)]
 pub enum Eval {
     /// Physical checks of text-following on captions of a split: walking moves the pelvis more
     /// than 1 m, waving / raising hands less than 0.3 m, a raised hand ends 0.2 m above the other.
     TextChecks {
-        /// Model folder [default: $MASKCONTROL_HOME/models/cpu].
-        #[arg(long)]
-        model: Option<PathBuf>,
-        /// HumanML3D-layout dataset with Bandai-Namco clip names.
-        #[arg(long)]
-        data: PathBuf,
+        #[command(flatten)]
+        io: EvalIo,
         #[arg(long, value_enum, default_value_t = SplitArg::Test)]
         split: SplitArg,
         /// Prompts per kind (walk, wave, raise right hand, raise left hand).
@@ -28,21 +40,12 @@ pub enum Eval {
         /// Seeds per prompt.
         #[arg(long, default_value_t = 3)]
         seeds: u64,
-        #[arg(long)]
-        text_encoder: Option<PathBuf>,
-        /// Write the full report as JSON.
-        #[arg(long)]
-        json: Option<PathBuf>,
     },
     /// Control error against real motions' joints (the clips' own ground truth as targets), with
     /// and without the Logits Regularizer, on the same clips and seeds.
     Control {
-        /// Model folder with a regularizer [default: $MASKCONTROL_HOME/models/cpu].
-        #[arg(long)]
-        model: Option<PathBuf>,
-        /// HumanML3D-layout dataset.
-        #[arg(long)]
-        data: PathBuf,
+        #[command(flatten)]
+        io: EvalIo,
         #[arg(long, value_enum, default_value_t = SplitArg::Test)]
         split: SplitArg,
         /// Clips per protocol, spread over the split.
@@ -54,21 +57,12 @@ pub enum Eval {
         /// Seed of the target draws; clip k is generated with seed + k.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        #[arg(long)]
-        text_encoder: Option<PathBuf>,
-        /// Write the full report as JSON.
-        #[arg(long)]
-        json: Option<PathBuf>,
     },
     /// Median pelvis speed of generated walks against the ground-truth walks of the same
     /// captions (every straight-walk clip of the split, its first caption, its length).
     WalkSpeed {
-        /// Model folder [default: $MASKCONTROL_HOME/models/cpu].
-        #[arg(long)]
-        model: Option<PathBuf>,
-        /// HumanML3D-layout dataset with Bandai-Namco clip names.
-        #[arg(long)]
-        data: PathBuf,
+        #[command(flatten)]
+        io: EvalIo,
         #[arg(long, value_enum, default_value_t = SplitArg::Val)]
         split: SplitArg,
         /// Seeds per caption (100, 101, ...).
@@ -83,68 +77,43 @@ pub enum Eval {
         /// `soft` (MaskControl's sampler) or `ids` (MoMask's).
         #[arg(long, default_value = "soft")]
         sampling: String,
-        #[arg(long)]
-        text_encoder: Option<PathBuf>,
-        /// Write the full report as JSON.
-        #[arg(long)]
-        json: Option<PathBuf>,
     },
 }
 
 pub fn run(cmd: Eval, backend: Option<Backend>) -> Result<()> {
     match cmd {
-        Eval::TextChecks { model, data, split, per_category, seeds, text_encoder, json } => {
-            text_checks(model, data, split, per_category, seeds, text_encoder, json, backend)
-        }
-        Eval::Control { model, data, split, clips, protocol, seed, text_encoder, json } => {
-            control(model, data, split, clips, &protocol, seed, text_encoder, json, backend)
-        }
-        Eval::WalkSpeed { model, data, split, seeds, cfg, temperature, sampling, text_encoder, json } => {
+        Eval::TextChecks { io, split, per_category, seeds } => text_checks(io, split, per_category, seeds, backend),
+        Eval::Control { io, split, clips, protocol, seed } => control(io, split, clips, &protocol, seed, backend),
+        Eval::WalkSpeed { io, split, seeds, cfg, temperature, sampling } => {
             let config = match sampling.as_str() {
                 "soft" => GenerationConfig::default(),
                 "ids" => GenerationConfig::momask(),
                 other => anyhow::bail!("--sampling must be soft or ids, not '{other}'"),
             };
             let config = GenerationConfig { cond_scale: cfg, temperature, ..config };
-            walk_speed(model, data, split, seeds, config, text_encoder, json, backend)
+            walk_speed(io, split, seeds, config, backend)
         }
     }
 }
 
 /// The model folder, the dataset and a generator on the chosen backend.
-fn load(
-    model: Option<PathBuf>,
-    data: &std::path::Path,
-    text_encoder: Option<PathBuf>,
-    backend: Option<Backend>,
-) -> Result<(PathBuf, Dataset, Generator)> {
+fn load(io: &EvalIo, backend: Option<Backend>) -> Result<(PathBuf, Dataset, Generator)> {
     let device = backend::device(backend.unwrap_or(Backend::Cpu))?;
-    let model = super::model_dir(model)?;
-    let dataset = Dataset::open(data)?;
-    let generator = Generator::load(&model, &super::text_encoder_dir(text_encoder)?, &device)?;
+    let model = super::model_dir(io.model.clone())?;
+    let dataset = Dataset::open(&io.data)?;
+    let generator = Generator::load(&model, &super::text_encoder_dir(io.text_encoder.clone())?, &device)?;
     Ok((model, dataset, generator))
 }
 
 /// The full report as JSON, when asked for.
-fn write_json<T: serde::Serialize>(json: Option<PathBuf>, report: &T) -> Result<()> {
-    if let Some(path) = json {
-        maskcontrol_data::fsutil::write_text_atomic(&path, &serde_json::to_string_pretty(report)?)?;
+fn write_json<T: serde::Serialize>(io: &EvalIo, report: &T) -> Result<()> {
+    if let Some(path) = &io.json {
+        maskcontrol_data::fsutil::write_text_atomic(path, &serde_json::to_string_pretty(report)?)?;
     }
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-fn control(
-    model: Option<PathBuf>,
-    data: PathBuf,
-    split: SplitArg,
-    clips: usize,
-    protocol: &str,
-    seed: u64,
-    text_encoder: Option<PathBuf>,
-    json: Option<PathBuf>,
-    backend: Option<Backend>,
-) -> Result<()> {
+fn control(io: EvalIo, split: SplitArg, clips: usize, protocol: &str, seed: u64, backend: Option<Backend>) -> Result<()> {
     use maskcontrol_pipeline::control_eval::{self, Protocol};
     let protocols = match protocol {
         "pelvis" => vec![Protocol::Pelvis],
@@ -153,7 +122,7 @@ fn control(
         "all" => vec![Protocol::Pelvis, Protocol::RandomJoint, Protocol::Cross],
         other => anyhow::bail!("--protocol must be pelvis, random-joint, cross or all, not '{other}'"),
     };
-    let (model, dataset, generator) = load(model, &data, text_encoder, backend)?;
+    let (model, dataset, generator) = load(&io, backend)?;
     if generator.regularizer_joints().is_none() {
         anyhow::bail!("{}: the model folder has no Logits Regularizer to evaluate", model.display());
     }
@@ -174,25 +143,15 @@ fn control(
         );
         reports.push(report);
     }
-    write_json(json, &reports)
+    write_json(&io, &reports)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn walk_speed(
-    model: Option<PathBuf>,
-    data: PathBuf,
-    split: SplitArg,
-    seeds: u64,
-    config: GenerationConfig,
-    text_encoder: Option<PathBuf>,
-    json: Option<PathBuf>,
-    backend: Option<Backend>,
-) -> Result<()> {
-    let (_, dataset, generator) = load(model, &data, text_encoder, backend)?;
+fn walk_speed(io: EvalIo, split: SplitArg, seeds: u64, config: GenerationConfig, backend: Option<Backend>) -> Result<()> {
+    let (_, dataset, generator) = load(&io, backend)?;
     let seeds: Vec<u64> = (0..seeds).map(|s| 100 + s).collect();
     let report = text_checks::walk_speeds(&generator, &dataset, split.into(), &seeds, &config)?;
     if report.results.is_empty() {
-        anyhow::bail!("{}: no straight-walk clips in that split", data.display());
+        anyhow::bail!("{}: no straight-walk clips in that split", io.data.display());
     }
     println!("{:<48} {:>6} {:>8} {:>10}", "caption", "frames", "truth", "generated");
     for r in &report.results {
@@ -208,24 +167,14 @@ fn walk_speed(
         report.results.len(),
         seeds.len()
     );
-    write_json(json, &report)
+    write_json(&io, &report)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn text_checks(
-    model: Option<PathBuf>,
-    data: PathBuf,
-    split: SplitArg,
-    per_category: usize,
-    seeds: u64,
-    text_encoder: Option<PathBuf>,
-    json: Option<PathBuf>,
-    backend: Option<Backend>,
-) -> Result<()> {
-    let (_, dataset, generator) = load(model, &data, text_encoder, backend)?;
+fn text_checks(io: EvalIo, split: SplitArg, per_category: usize, seeds: u64, backend: Option<Backend>) -> Result<()> {
+    let (_, dataset, generator) = load(&io, backend)?;
     let cases = text_checks::select(&dataset, split.into(), per_category, generator.lengths())?;
     if cases.is_empty() {
-        anyhow::bail!("{}: no walk / wave / raise-hand clips in that split", data.display());
+        anyhow::bail!("{}: no walk / wave / raise-hand clips in that split", io.data.display());
     }
     let seeds: Vec<u64> = (0..seeds).map(|s| 1000 + s).collect();
     let report = text_checks::run(&generator, &dataset, &cases, &seeds, &GenerationConfig::default())?;
@@ -248,5 +197,5 @@ fn text_checks(
         seeds.len(),
         report.ground_truth_pass_rate * 100.0
     );
-    write_json(json, &report)
+    write_json(&io, &report)
 }
