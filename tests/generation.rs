@@ -126,8 +126,11 @@ fn control_files_from_a_motion_and_bad_control_input() {
     };
     let (o, out) = generate(&control, "ok");
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("control error over 4 targets"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("4 targets: mean error"), "{}", stderr(&o));
     assert!(out.join("control.json").is_file());
+    // The default preset (accurate) hits targets taken from a real motion.
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert!(report["metrics"]["max_err_m"].as_f64().unwrap() < 0.02, "{}", report["metrics"]);
     // The targets are drawn in the viewer.
     let html = std::fs::read_to_string(out.join("motion.html")).unwrap();
     assert!(html.contains("\"targets\":[{"), "no targets in the page");
@@ -163,4 +166,64 @@ fn control_files_from_a_motion_and_bad_control_input() {
     let (o, _) = generate(&dense, "bad");
     assert_clean_failure(&o, "(frames, 22, 3)");
     assert!(stderr(&o).contains("dense.npy"));
+}
+
+/// Generate with `control` and the given extra options; the report and the joints.
+fn controlled(
+    dir: &std::path::Path,
+    control: &std::path::Path,
+    name: &str,
+    extra: &[&str],
+) -> (serde_json::Value, maskcontrol_motion::Joints) {
+    let out = dir.join(name);
+    let encoder = text_encoder();
+    let mut args = vec!["generate", "--text", "a person walks forward", "--length", "120", "--control", path_str(control)];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&["--text-encoder", path_str(&encoder), "--out", path_str(&out)]);
+    let o = maskcontrol(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    (report, maskcontrol_data::humanml3d::read_joints(&out.join("joints.npy")).unwrap())
+}
+
+#[test]
+fn logits_optimization_reaches_a_target_given_as_json_or_dense_and_avoids_an_obstacle() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path();
+    let goal = [0.5f32, 0.9, 1.5];
+    let json = dir.join("one.json");
+    std::fs::write(&json, format!(r#"{{"version": 1, "targets": [{{"joint": "pelvis", "frame": 60, "position": {goal:?}}}]}}"#)).unwrap();
+    let dense = dir.join("one.npy");
+    let mut data = vec![f32::NAN; 120 * 22 * 3];
+    data[60 * 22 * 3..60 * 22 * 3 + 3].copy_from_slice(&goal);
+    maskcontrol_data::npy::write_f32(&dense, &[120, 22, 3], &data).unwrap();
+
+    let max_err = |r: &serde_json::Value| r["metrics"]["max_err_m"].as_f64().unwrap();
+    let (off, free) = controlled(dir, &json, "off", &["--preset", "off"]);
+    let (from_json, a) = controlled(dir, &json, "json", &["--preset", "medium"]);
+    let (from_dense, b) = controlled(dir, &dense, "dense", &["--preset", "medium"]);
+    assert!(max_err(&off) > 0.2, "the text alone does not put the pelvis there ({} m)", max_err(&off));
+    assert!(max_err(&from_json) < 0.01, "medium reaches the target within 1 cm: {}", from_json["metrics"]);
+    assert_eq!(a, b, "JSON and the dense array are the same constraint");
+    assert_eq!(from_json["targets"], from_dense["targets"]);
+    let iterations = from_json["iterations"]["final"].as_u64().unwrap();
+    assert!(iterations > 0 && iterations <= 600);
+
+    // A sphere of 0.4 m around where the unconstrained pelvis passes at frame 60.
+    let center = free.frames[60][0];
+    let sphere = dir.join("sphere.json");
+    std::fs::write(
+        &sphere,
+        format!(
+            r#"{{"version": 1, "targets": [], "obstacles": [{{"center": {:?}, "radius": 0.4, "joints": ["pelvis"]}}]}}"#,
+            center.map(|v| v as f32)
+        ),
+    )
+    .unwrap();
+    let (avoided, moved) = controlled(dir, &sphere, "sphere", &["--preset", "medium"]);
+    let inside = |j: &maskcontrol_motion::Joints| {
+        j.frames.iter().map(|f| (0..3).map(|i| (f[0][i] - center[i]).powi(2)).sum::<f64>().sqrt()).fold(f64::INFINITY, f64::min)
+    };
+    assert!(inside(&free) < 0.05, "the free pelvis passes through the centre");
+    assert!(inside(&moved) > 0.37, "the pelvis stays outside the sphere: closest {} m; {}", inside(&moved), avoided["terms"]);
 }

@@ -72,7 +72,7 @@ fn from_motion(a: FromMotionArgs) -> Result<()> {
         .collect();
     targets.sort_by_key(|t| (t.frame, t.joint));
     targets.dedup_by_key(|t| (t.frame, t.joint));
-    let control = ControlInput { length: Some(length), text: a.text.clone(), targets };
+    let control = ControlInput { length: Some(length), text: a.text.clone(), targets, ..Default::default() };
     maskcontrol_data::fsutil::write_text_atomic(&a.out, &control.to_json())?;
     println!("{} targets ({} joint(s) x {} frame(s)) -> {}", control.targets.len(), ids.len(), frames.len(), a.out.display());
     Ok(())

@@ -7,6 +7,7 @@ use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_pipeline::{text_checks, Generator};
 
 use crate::backend::{self, Backend};
+use crate::commands::sampling::{planned_iterations, OptimizationArgs, SamplingArg};
 use crate::commands::vq::SplitArg;
 
 /// What every evaluation reads and writes.
@@ -41,11 +42,17 @@ pub enum Eval {
         #[arg(long, default_value_t = 3)]
         seeds: u64,
     },
-    /// Control error against real motions' joints (the clips' own ground truth as targets), with
-    /// and without the Logits Regularizer, on the same clips and seeds.
+    /// Control error against real motions' joints (the clips' own ground truth as targets): the
+    /// model's control (its Logits Regularizer and Logits Optimization as --preset says) and the
+    /// base alone, on the same clips and seeds.
     Control {
         #[command(flatten)]
         io: EvalIo,
+        #[command(flatten)]
+        optimization: OptimizationArgs,
+        /// Skip the base-alone reference row.
+        #[arg(long)]
+        no_base: bool,
         #[arg(long, value_enum, default_value_t = SplitArg::Test)]
         split: SplitArg,
         /// Clips per protocol, spread over the split.
@@ -74,23 +81,19 @@ pub enum Eval {
         /// Softmax temperature of the base layer's sampling and decoding.
         #[arg(long, default_value_t = 1.0)]
         temperature: f64,
-        /// `soft` (MaskControl's sampler) or `ids` (MoMask's).
-        #[arg(long, default_value = "soft")]
-        sampling: String,
+        #[arg(long, value_enum, default_value_t = SamplingArg::Soft)]
+        sampling: SamplingArg,
     },
 }
 
 pub fn run(cmd: Eval, backend: Option<Backend>) -> Result<()> {
     match cmd {
         Eval::TextChecks { io, split, per_category, seeds } => text_checks(io, split, per_category, seeds, backend),
-        Eval::Control { io, split, clips, protocol, seed } => control(io, split, clips, &protocol, seed, backend),
+        Eval::Control { io, optimization, no_base, split, clips, protocol, seed } => {
+            control(io, &optimization, !no_base, split, clips, &protocol, seed, backend)
+        }
         Eval::WalkSpeed { io, split, seeds, cfg, temperature, sampling } => {
-            let config = match sampling.as_str() {
-                "soft" => GenerationConfig::default(),
-                "ids" => GenerationConfig::momask(),
-                other => anyhow::bail!("--sampling must be soft or ids, not '{other}'"),
-            };
-            let config = GenerationConfig { cond_scale: cfg, temperature, ..config };
+            let config = GenerationConfig { cond_scale: cfg, temperature, ..sampling.config() };
             walk_speed(io, split, seeds, config, backend)
         }
     }
@@ -113,7 +116,17 @@ fn write_json<T: serde::Serialize>(io: &EvalIo, report: &T) -> Result<()> {
     Ok(())
 }
 
-fn control(io: EvalIo, split: SplitArg, clips: usize, protocol: &str, seed: u64, backend: Option<Backend>) -> Result<()> {
+#[allow(clippy::too_many_arguments)]
+fn control(
+    io: EvalIo,
+    optimization: &OptimizationArgs,
+    with_base: bool,
+    split: SplitArg,
+    clips: usize,
+    protocol: &str,
+    seed: u64,
+    backend: Option<Backend>,
+) -> Result<()> {
     use maskcontrol_pipeline::control_eval::{self, Protocol};
     let protocols = match protocol {
         "pelvis" => vec![Protocol::Pelvis],
@@ -122,25 +135,45 @@ fn control(io: EvalIo, split: SplitArg, clips: usize, protocol: &str, seed: u64,
         "all" => vec![Protocol::Pelvis, Protocol::RandomJoint, Protocol::Cross],
         other => anyhow::bail!("--protocol must be pelvis, random-joint, cross or all, not '{other}'"),
     };
+    let config = optimization.config()?;
     let (model, dataset, generator) = load(&io, backend)?;
-    if generator.regularizer_joints().is_none() {
-        anyhow::bail!("{}: the model folder has no Logits Regularizer to evaluate", model.display());
+    if generator.regularizer_joints().is_none() && config.is_off() {
+        anyhow::bail!("{}: the model folder has no Logits Regularizer and --preset is off: nothing to evaluate", model.display());
     }
+    let control_name = match (generator.regularizer_joints().is_some(), config.is_off()) {
+        (true, true) => "regularizer".to_string(),
+        (true, false) => format!("regularizer + {}", optimization.name()),
+        (false, _) => optimization.name().to_string(),
+    };
     let mut reports = Vec::new();
-    println!("{:<13} {:>6} {:>22} {:>22}", "protocol", "clips", "regularizer: err / >50cm", "base: err / >50cm");
+    println!(
+        "{:<13} {:>5}  {:<24} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8}",
+        "protocol", "clips", "row", "avg err", "traj 50", "loc 50", "max err", "skating", "s/sample"
+    );
     for p in protocols {
         let cases = control_eval::cases(&dataset, split.into(), clips, p, seed, &generator)?;
-        let report = control_eval::run(&generator, p, cases, seed, &GenerationConfig::default())?;
-        let (r, b) = (&report.regularized_summary, &report.base_summary);
-        println!(
-            "{:<13} {:>6} {:>12.3} m / {:>4.1}% {:>12.3} m / {:>4.1}%",
-            format!("{p:?}"),
-            report.cases.len(),
-            r.control_error,
-            r.missed_50cm * 100.0,
-            b.control_error,
-            b.missed_50cm * 100.0
-        );
+        let runs = cases.len().div_ceil(32) as u64;
+        let bar = super::progress_bar(runs * planned_iterations(&config, GenerationConfig::default().steps), "optimisation iterations");
+        let report = control_eval::run(&generator, p, cases, seed, &GenerationConfig::default(), &config, with_base, &mut |n| bar.inc(n))?;
+        bar.finish_and_clear();
+        let row = |name: &str, s: &control_eval::Summary| {
+            println!(
+                "{:<13} {:>5}  {:<24} {:>8.3}m {:>9.3} {:>9.3} {:>8.3}m {:>9.3} {:>8.2}",
+                format!("{p:?}"),
+                report.cases.len(),
+                name,
+                s.avg_err_m,
+                s.traj_err_50cm,
+                s.loc_err_50cm,
+                s.max_err_m,
+                s.foot_skating_ratio,
+                s.seconds_per_sample
+            )
+        };
+        row(&control_name, &report.controlled_summary);
+        if let Some(b) = &report.base_summary {
+            row("base", b);
+        }
         reports.push(report);
     }
     write_json(&io, &reports)

@@ -2,14 +2,15 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use maskcontrol_control::OptimizationConfig;
 use maskcontrol_data::humanml3d::{write_features, write_joints, FPS};
 use maskcontrol_data::viewer;
-use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::{recover_from_ric, JOINT_NAMES};
 use maskcontrol_pipeline::control_file::ControlInput;
-use maskcontrol_pipeline::{Generator, Request};
+use maskcontrol_pipeline::{ControlReport, Generator, Request};
 
 use crate::backend::{self, Backend};
+use crate::commands::sampling::{planned_iterations, OptimizationArgs, SamplerArgs};
 
 #[derive(Args)]
 pub struct GenerateArgs {
@@ -29,7 +30,8 @@ pub struct GenerateArgs {
     prompts: Option<PathBuf>,
     /// Joint targets: a control file (.json, see README "Control files") or a dense
     /// `[frames, 22, 3]` .npy with NaN for "not controlled". The model folder's Logits
-    /// Regularizer steers the motion towards them.
+    /// Regularizer steers the motion towards them and Logits Optimization (--preset) makes it
+    /// hit them; report.json says how close each target came.
     #[arg(long)]
     control: Option<PathBuf>,
     /// With --control: generate without the Logits Regularizer (text only; for comparison).
@@ -42,33 +44,16 @@ pub struct GenerateArgs {
     /// text, length and seed, not on the other prompts of the run.
     #[arg(long, default_value_t = 10107)]
     seed: u64,
-    /// Unmasking steps.
-    #[arg(long, default_value_t = 10)]
-    steps: usize,
-    /// Classifier-free guidance scale of the base layer.
-    #[arg(long, default_value_t = 4.0)]
-    cfg: f64,
-    /// Classifier-free guidance scale of the residual layers.
-    #[arg(long, default_value_t = 5.0)]
-    res_cfg: f64,
-    #[arg(long, default_value_t = 1.0)]
-    temperature: f64,
-    /// Keep only the top (1 - ratio) of the codes before sampling [default: none for soft,
-    /// 0.9 for ids].
-    #[arg(long)]
-    topk: Option<f64>,
-    /// `soft`: MaskControl's sampler (Gumbel-softmax soft embeddings, decode from the logits,
-    /// argmax residual layers); `ids`: MoMask's (ids drawn from the top-k softmax at the
-    /// temperature, decode from ids, residual layers drawn from their top-k).
-    #[arg(long, default_value = "soft")]
-    sampling: String,
-    /// Soft sampling without Gumbel noise on the logits.
-    #[arg(long)]
-    no_gumbel: bool,
+    #[command(flatten)]
+    sampler: SamplerArgs,
+    /// With --control: Logits Optimization (the regularizer alone with --preset off).
+    #[command(flatten)]
+    optimization: OptimizationArgs,
     /// Sentence encoder folder [default: $MASKCONTROL_HOME/data/text-encoder/all-MiniLM-L6-v2].
     #[arg(long)]
     text_encoder: Option<PathBuf>,
-    /// Output folder: joints.npy, features.npy and motion.html per motion.
+    /// Output folder: joints.npy, features.npy and motion.html per motion (and report.json and
+    /// control.json with --control).
     #[arg(long)]
     out: PathBuf,
 }
@@ -105,15 +90,11 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
         (None, Some(p)) => read_prompts(p)?,
         (None, None) => bail!("give --text or --prompts (or a control file with a \"text\")"),
     };
-    if a.repeats == 0 || a.steps == 0 {
-        bail!("--repeats and --steps must be at least 1");
+    if a.repeats == 0 {
+        bail!("--repeats must be at least 1");
     }
-    let config = match a.sampling.as_str() {
-        "soft" => GenerationConfig { topk_ratio: a.topk, gumbel: !a.no_gumbel, ..GenerationConfig::default() },
-        "ids" => GenerationConfig { topk_ratio: Some(a.topk.unwrap_or(0.9)), ..GenerationConfig::momask() },
-        other => bail!("--sampling must be soft or ids, not '{other}'"),
-    };
-    let config = GenerationConfig { steps: a.steps, cond_scale: a.cfg, res_cond_scale: a.res_cfg, temperature: a.temperature, ..config };
+    let config = a.sampler.config()?;
+    let optimization = a.optimization.config()?;
     let device = backend::device(backend.unwrap_or(Backend::Cpu))?;
     let encoder = super::text_encoder_dir(a.text_encoder.clone())?;
     let start = std::time::Instant::now();
@@ -130,15 +111,20 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
         }
         requests.extend((0..a.repeats as u64).map(|r| Request { text: caption.clone(), frames: legal, seed: a.seed + r }));
     }
-    let (motions, offset) = match &control {
-        None => (generator.generate(&requests, &config)?, [0.0; 3]),
+    let (motions, reports, offset) = match &control {
+        None => (generator.generate(&requests, &config)?, vec![], [0.0; 3]),
         Some(c) => {
             let origin = a.control.as_ref().map(|p| p.display().to_string()).unwrap_or_default();
             c.check_length(requests[0].frames, &origin)?;
-            warn_about_control(&generator, c, a.no_regularizer);
+            warn_about_control(&generator, c, a.no_regularizer, &optimization);
             let offset = c.start_offset();
             let shifted = vec![c.shifted(offset); requests.len()];
-            (generator.generate_controlled(&requests, &shifted, &config, !a.no_regularizer)?, offset)
+            let chunks = requests.len().div_ceil(32) as u64;
+            let bar = super::progress_bar(chunks * planned_iterations(&optimization, config.steps), "optimisation iterations");
+            let out = generator.generate_controlled(&requests, &shifted, &config, !a.no_regularizer, &optimization, &mut |n| bar.inc(n))?;
+            bar.finish_and_clear();
+            let (features, reports) = out.into_iter().map(|c| (c.features, c.report)).unzip();
+            (features, reports, offset)
         }
     };
     let single = motions.len() == 1;
@@ -164,13 +150,18 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
         maskcontrol_data::fsutil::write_text_atomic(&dir.join("prompt.txt"), &format!("{}#{}\n", request.text, features.len()))?;
         if let Some(c) = &control {
             maskcontrol_data::fsutil::write_text_atomic(&dir.join("control.json"), &c.to_json())?;
-            let (mean, worst) = control_error(c, &joints);
+            let report = control_report(c, &joints, request, &reports[i], &a.optimization, &optimization);
+            maskcontrol_data::fsutil::write_text_atomic(&dir.join("report.json"), &serde_json::to_string_pretty(&report)?)?;
+            let m = &report["metrics"];
             eprintln!(
-                "{}: control error over {} targets: mean {:.1} cm, worst {:.1} cm",
+                "{}: {} targets: mean error {:.2} cm, worst {:.2} cm; Traj. Err. {} Loc. Err. {:.3} (50 cm); {} optimisation iterations",
                 dir.display(),
                 c.targets.len(),
-                mean * 100.0,
-                worst * 100.0
+                m["avg_err_m"].as_f64().unwrap_or(0.0) * 100.0,
+                m["max_err_m"].as_f64().unwrap_or(0.0) * 100.0,
+                m["traj_err_50cm"],
+                m["loc_err_50cm"].as_f64().unwrap_or(0.0),
+                report["iterations"]["total"]
             );
         }
     }
@@ -184,39 +175,89 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
     Ok(())
 }
 
-/// Say what the regularizer will not do for this control input.
-fn warn_about_control(generator: &Generator, control: &ControlInput, off: bool) {
+/// Say what the regularizer and the optimisation will not do for this control input.
+fn warn_about_control(generator: &Generator, control: &ControlInput, off: bool, optimization: &OptimizationConfig) {
+    let optimised = !optimization.is_off();
+    if !optimised && (!control.obstacles.is_empty() || control.floor) {
+        eprintln!("warning: --preset off: obstacles and the floor are only honoured by Logits Optimization");
+    }
     match generator.regularizer_joints() {
-        _ if off => eprintln!("note: --no-regularizer: the targets are drawn but not followed"),
-        None => eprintln!("warning: the model folder has no Logits Regularizer: the motion follows the text only; the targets are drawn"),
+        _ if off && !optimised => eprintln!("note: --no-regularizer and --preset off: the targets are drawn but not followed"),
+        _ if off => {}
+        None if !optimised => {
+            eprintln!("warning: the model folder has no Logits Regularizer and --preset is off: the targets are drawn but not followed")
+        }
+        None => eprintln!("note: the model folder has no Logits Regularizer: Logits Optimization alone steers the motion"),
         Some(joints) => {
-            let ignored: std::collections::BTreeSet<&str> =
+            let others: std::collections::BTreeSet<&str> =
                 control.targets.iter().filter(|t| !joints.contains(&t.joint)).map(|t| JOINT_NAMES[t.joint]).collect();
-            if !ignored.is_empty() {
-                let known: Vec<&str> = joints.iter().map(|j| JOINT_NAMES[*j]).collect();
+            if !others.is_empty() {
+                let how =
+                    if optimised { "reach them through Logits Optimization only" } else { "are drawn but not steered (--preset off)" };
                 eprintln!(
-                    "warning: the regularizer controls {} only; the targets on {} are drawn but not steered",
-                    known.join(", "),
-                    ignored.into_iter().collect::<Vec<_>>().join(", ")
+                    "note: the regularizer knows {} only; the targets on {} {how}",
+                    joints.iter().map(|j| JOINT_NAMES[*j]).collect::<Vec<_>>().join(", "),
+                    others.into_iter().collect::<Vec<_>>().join(", ")
                 );
             }
         }
     }
 }
 
-/// Mean and largest distance (metres) between the targets and the motion's joints.
-fn control_error(control: &ControlInput, joints: &maskcontrol_motion::Joints) -> (f64, f64) {
-    let d: Vec<f64> = control
-        .targets
+/// `report.json`: every target's error, each objective term, iterations and seconds per stage,
+/// and the paper's metrics (reference §7.2) under `"metrics"`.
+fn control_report(
+    control: &ControlInput,
+    joints: &maskcontrol_motion::Joints,
+    request: &Request,
+    report: &ControlReport,
+    args: &OptimizationArgs,
+    optimization: &OptimizationConfig,
+) -> serde_json::Value {
+    use maskcontrol_eval::control::{control_errors, foot_skating_ratio, Averaging};
+    let targets = maskcontrol_pipeline::control_eval::joint_targets(control);
+    let per_target: Vec<serde_json::Value> = targets
         .iter()
-        .filter(|t| t.frame < joints.frames.len())
         .map(|t| {
-            let p = joints.frames[t.frame][t.joint];
-            (0..3).map(|a| (p[a] - t.position[a] as f64).powi(2)).sum::<f64>().sqrt()
+            let reached = joints.frames[t.frame][t.joint];
+            let error = (0..3).map(|i| (reached[i] - t.position[i]).powi(2)).sum::<f64>().sqrt();
+            serde_json::json!({"joint": JOINT_NAMES[t.joint], "frame": t.frame, "target": t.position, "reached": reached, "error_m": error})
         })
         .collect();
-    if d.is_empty() {
-        return (0.0, 0.0);
-    }
-    (d.iter().sum::<f64>() / d.len() as f64, d.iter().cloned().fold(0.0, f64::max))
+    let at = |threshold: f64| control_errors(joints, &targets, threshold, Averaging::PerFrame);
+    let (e50, e20) = (at(0.5), at(0.2));
+    let s = &report.seconds;
+    serde_json::json!({
+        "text": request.text,
+        "frames": request.frames,
+        "seed": request.seed,
+        "regularizer": report.regularized,
+        "preset": args.name(),
+        "optimization": optimization,
+        "targets": per_target,
+        "obstacles": control.obstacles,
+        "floor": control.floor,
+        "weights": control.weights,
+        "terms": {"targets_mse": report.terms.targets, "obstacles": report.terms.obstacles, "floor": report.terms.floor},
+        "iterations": {
+            "per_step": report.step_iterations,
+            "final": report.final_iterations,
+            "total": report.step_iterations.iter().sum::<usize>() + report.final_iterations,
+        },
+        "seconds": {
+            "generation": s.generation,
+            "step_optimization": s.step_optimization,
+            "final_optimization": s.final_optimization,
+            "total": s.generation + s.step_optimization + s.final_optimization,
+        },
+        "metrics": {
+            "traj_err_50cm": e50.traj_err,
+            "loc_err_50cm": e50.loc_err,
+            "traj_err_20cm": e20.traj_err,
+            "loc_err_20cm": e20.loc_err,
+            "avg_err_m": e50.avg_err_m,
+            "max_err_m": e50.max_err_m,
+            "foot_skating_ratio": foot_skating_ratio(joints, FPS),
+        },
+    })
 }

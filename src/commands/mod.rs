@@ -5,6 +5,7 @@ pub mod generate;
 pub mod model;
 pub mod motion;
 pub mod prepare;
+pub mod sampling;
 pub mod text;
 pub mod train;
 pub mod vq;

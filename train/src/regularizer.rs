@@ -127,7 +127,8 @@ impl RegularizerTask {
         ControlTargets::new(joints, Tensor::from_data(TensorData::new(mask, [b, frames, 22]), device))
     }
 
-    /// The loss terms of one batch: (cross-entropy, accuracy, control L1 in metres).
+    /// The loss terms of one batch: (cross-entropy, accuracy, control L1 in metres), and the
+    /// targets they were computed against.
     fn losses(
         &self,
         frozen: (&MaskTransformer, &DifferentiableExpectation),
@@ -135,7 +136,7 @@ impl RegularizerTask {
         batch: &Batch,
         rng: &mut rand_chacha::ChaCha8Rng,
         device: &Device,
-    ) -> (Tensor<1>, Tensor<1>, Tensor<1>) {
+    ) -> (Tensor<1>, Tensor<1>, Tensor<1>, ControlTargets) {
         let (base, des) = frozen;
         let (input, labels, padding) =
             corrupted(batch, self.shared.train.layers, &self.model_config.base, LossTokens::All, &mut || rng.random::<f64>(), device);
@@ -145,11 +146,28 @@ impl RegularizerTask {
         let text = batch.text_tensor(self.shared.train.dim, device);
         let logits = branch.logits(base, base.embed_ids(input), text, padding.clone(), signal);
         let joints = des.joints_of_logits(logits.clone(), None, &padding, 1.0, None);
-        let w = targets.weights();
-        let l1 = ((joints - targets.positions.clone()).abs() * w.clone()).sum() / (w.sum() * 3.0).clamp_min(1.0);
+        let l1 = control_l1(joints, &targets);
         let (ce, accuracy) = cross_entropy(logits, labels);
-        (ce, accuracy, l1)
+        (ce, accuracy, l1, targets)
     }
+
+    /// The control L1 of the ground-truth base-layer codes of `batch`, decoded as the
+    /// differentiable expectation decodes a perfect prediction: the floor the regularizer's
+    /// control loss can reach without the residual layers.
+    fn true_codes_l1(&self, des: &DifferentiableExpectation, batch: &Batch, targets: &ControlTargets, device: &Device) -> f64 {
+        let (b, n) = (batch.size(), batch.n);
+        let ids = batch.layer(0, self.shared.train.layers, 0);
+        let ids = Tensor::<2, Int>::from_data(TensorData::new(ids, [b, n]), device);
+        let padding = maskcontrol_mmm::generate::padding_mask(&batch.lens, n, device);
+        let latent = maskcontrol_rvq::expectation::zero_padding(des.code_latent(&[ids], 0), &padding);
+        control_l1(des.joints(latent), targets).into_scalar::<f32>() as f64
+    }
+}
+
+/// Mean |joints - G| over the controlled entries (metres), `joints` `[b, frames, 22, 3]`.
+fn control_l1(joints: Tensor<4>, targets: &ControlTargets) -> Tensor<1> {
+    let w = targets.weights();
+    ((joints - targets.positions.clone()).abs() * w.clone()).sum() / (w.sum() * 3.0).clamp_min(1.0)
 }
 
 impl Task for RegularizerTask {
@@ -162,7 +180,7 @@ impl Task for RegularizerTask {
     fn step(&self, model: &ControlBranch, iteration: u64, seed: u64, device: &Device) -> Result<Step<ControlBranch>> {
         let batch = self.shared.train.random_batch(&mut generator(seed, iteration, Stream::Data), self.shared.config.data.batch_size);
         let mut rng = generator(seed, iteration, Stream::Model);
-        let (ce, accuracy, l1) = self.losses((&self.base, &self.des), model, &batch, &mut rng, device);
+        let (ce, accuracy, l1, _) = self.losses((&self.base, &self.des), model, &batch, &mut rng, device);
         let loss = ce.clone() * self.config.loss.xent + l1.clone() * self.config.loss.ctrl;
         Ok(Step { loss, logs: vec![("accuracy", accuracy), ("cross_entropy", ce.detach()), ("control_l1", l1.detach())], after: None })
     }
@@ -175,19 +193,25 @@ impl Task for RegularizerTask {
             (self.base.valid(), DifferentiableExpectation::new(self.des.tokenizer().valid(), &self.shared.normalizer, &inner));
         // The same corruption and masks at every validation.
         let mut rng = generator(0, 0, Stream::Model);
-        let (mut ce, mut acc, mut l1, mut count) = (0.0, 0.0, 0.0, 0.0);
+        let (mut ce, mut acc, mut l1, mut floor, mut count) = (0.0, 0.0, 0.0, 0.0, 0.0);
         for batch in val.fixed_batches(32) {
-            let (c, a, l) = self.losses((&base, &des), &model, &batch, &mut rng, &inner);
+            let (c, a, l, targets) = self.losses((&base, &des), &model, &batch, &mut rng, &inner);
             let w = batch.size() as f64;
+            floor += self.true_codes_l1(&des, &batch, &targets, &inner) * w;
             ce += c.into_scalar::<f32>() as f64 * w;
             acc += a.into_scalar::<f32>() as f64 * w;
             l1 += l.into_scalar::<f32>() as f64 * w;
             count += w;
         }
-        let (ce, acc, l1) = (ce / count, acc / count, l1 / count);
+        let (ce, acc, l1, floor) = (ce / count, acc / count, l1 / count, floor / count);
         Ok(Some((
-            serde_json::json!({ "cross_entropy": ce, "accuracy": acc, "control_l1_m": l1, "samples": val.samples.len() }),
-            format!("val cross-entropy {ce:.3}, accuracy {:.1}%, control L1 {:.1} mm", acc * 100.0, l1 * 1000.0),
+            serde_json::json!({ "cross_entropy": ce, "accuracy": acc, "control_l1_m": l1, "true_codes_control_l1_m": floor, "samples": val.samples.len() }),
+            format!(
+                "val cross-entropy {ce:.3}, accuracy {:.1}%, control L1 {:.1} mm (true base codes {:.1} mm)",
+                acc * 100.0,
+                l1 * 1000.0,
+                floor * 1000.0
+            ),
         )))
     }
 

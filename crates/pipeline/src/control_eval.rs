@@ -1,9 +1,12 @@
 //! How closely generated motion meets joint targets taken from real motions (the paper's
 //! control protocols, reference §7.1-7.2, on a dataset split): each clip's own ground-truth
 //! joints are the targets, at a density and on joints the protocol draws; the same clips and
-//! seeds run with and without the Logits Regularizer.
+//! seeds run with the model's control (Logits Regularizer, Logits Optimization as configured)
+//! and, as the reference row, with the base alone.
 
+use maskcontrol_control::OptimizationConfig;
 use maskcontrol_data::humanml3d::{Dataset, Split};
+use maskcontrol_eval::control::{control_errors, foot_skating_ratio, Averaging, ControlErrors, JointTarget};
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::skeleton::CONTROL_JOINTS;
 use maskcontrol_motion::{recover_from_ric, Joints};
@@ -55,25 +58,41 @@ pub struct Errors {
     pub mean: f64,
     /// The largest one.
     pub worst: f64,
+    /// The paper's metrics at 50 cm (MaskControl's per-frame averaging).
+    pub metrics_50cm: ControlErrors,
+    pub foot_skating_ratio: f64,
+    /// Optimisation iterations run (per-step ones summed, then the final ones).
+    pub iterations: usize,
+    pub seconds: f64,
 }
 
 #[derive(Clone, Debug, Serialize)]
 pub struct Summary {
     /// Mean over the cases of each case's mean control error (m).
     pub control_error: f64,
-    /// Share of the cases with a target missed by more than 50 cm.
+    /// Share of the cases with a target missed by more than 50 cm (= Traj. Err. per entry).
     pub missed_50cm: f64,
+    pub traj_err_50cm: f64,
+    pub loc_err_50cm: f64,
+    pub avg_err_m: f64,
+    /// Mean over the cases of each case's largest error.
+    pub max_err_m: f64,
+    pub foot_skating_ratio: f64,
+    pub seconds_per_sample: f64,
 }
 
 #[derive(Clone, Debug, Serialize)]
 pub struct Report {
     pub protocol: Protocol,
     pub seed: u64,
+    pub optimization: OptimizationConfig,
     pub cases: Vec<Case>,
-    pub regularized: Vec<Errors>,
-    pub base: Vec<Errors>,
-    pub regularized_summary: Summary,
-    pub base_summary: Summary,
+    /// With the model's control: the regularizer when the folder has one, and the optimisation.
+    pub controlled: Vec<Errors>,
+    pub controlled_summary: Summary,
+    /// The base alone (no regularizer, no optimisation), when asked for.
+    pub base: Option<Vec<Errors>>,
+    pub base_summary: Option<Summary>,
 }
 
 /// `count` clips spread over `split` (the mirrored copies skipped), each with its first
@@ -119,43 +138,87 @@ pub fn cases(dataset: &Dataset, split: Split, count: usize, protocol: Protocol, 
             .flat_map(|f| joints.iter().map(move |j| (*f, *j)))
             .map(|(frame, joint)| Target { frame, joint, position: truth.frames[frame][joint].map(|v| v as f32) })
             .collect();
-        let control = ControlInput { length: Some(frames), text: Some(caption.text.clone()), targets };
+        let control = ControlInput { length: Some(frames), text: Some(caption.text.clone()), targets, ..Default::default() };
         out.push(Case { clip: id.clone(), caption: caption.text, frames, density, joints, control });
     }
     Ok(out)
 }
 
-/// Distances between a motion and its targets.
+/// The targets of a control input, for the metrics.
+pub fn joint_targets(control: &ControlInput) -> Vec<JointTarget> {
+    control.targets.iter().map(|t| JointTarget { frame: t.frame, joint: t.joint, position: t.position.map(f64::from) }).collect()
+}
+
+/// Distances between a motion and its targets, and the paper's metrics.
 pub fn errors(control: &ControlInput, joints: &Joints) -> Errors {
-    let d: Vec<f64> = control
-        .targets
-        .iter()
-        .map(|t| {
-            let p = joints.frames[t.frame][t.joint];
-            (0..3).map(|a| (p[a] - t.position[a] as f64).powi(2)).sum::<f64>().sqrt()
-        })
-        .collect();
-    Errors { mean: d.iter().sum::<f64>() / d.len().max(1) as f64, worst: d.iter().copied().fold(0.0, f64::max) }
+    let targets = joint_targets(control);
+    let per_entry = control_errors(joints, &targets, 0.5, Averaging::PerEntry);
+    Errors {
+        mean: per_entry.avg_err_m,
+        worst: per_entry.max_err_m,
+        metrics_50cm: control_errors(joints, &targets, 0.5, Averaging::PerFrame),
+        foot_skating_ratio: foot_skating_ratio(joints, maskcontrol_data::humanml3d::FPS),
+        iterations: 0,
+        seconds: 0.0,
+    }
 }
 
 fn summary(errors: &[Errors]) -> Summary {
     let n = errors.len().max(1) as f64;
+    let mean = |f: &dyn Fn(&Errors) -> f64| errors.iter().map(f).sum::<f64>() / n;
     Summary {
-        control_error: errors.iter().map(|e| e.mean).sum::<f64>() / n,
-        missed_50cm: errors.iter().filter(|e| e.worst > 0.5).count() as f64 / n,
+        control_error: mean(&|e| e.mean),
+        missed_50cm: mean(&|e| f64::from(u8::from(e.worst > 0.5))),
+        traj_err_50cm: mean(&|e| e.metrics_50cm.traj_err),
+        loc_err_50cm: mean(&|e| e.metrics_50cm.loc_err),
+        avg_err_m: mean(&|e| e.metrics_50cm.avg_err_m),
+        max_err_m: mean(&|e| e.worst),
+        foot_skating_ratio: mean(&|e| e.foot_skating_ratio),
+        seconds_per_sample: mean(&|e| e.seconds),
     }
 }
 
-/// Generate every case with and without the regularizer, seed `seed + k` for case k.
-pub fn run(generator: &Generator, protocol: Protocol, cases: Vec<Case>, seed: u64, config: &GenerationConfig) -> Result<Report> {
+/// Generate every case (seed `seed + k` for case k) with the model's control and
+/// `optimization`, and with the base alone when `with_base`.
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    generator: &Generator,
+    protocol: Protocol,
+    cases: Vec<Case>,
+    seed: u64,
+    config: &GenerationConfig,
+    optimization: &OptimizationConfig,
+    with_base: bool,
+    progress: &mut dyn FnMut(u64),
+) -> Result<Report> {
     let requests: Vec<Request> =
         cases.iter().enumerate().map(|(k, c)| Request { text: c.caption.clone(), frames: c.frames, seed: seed + k as u64 }).collect();
     let controls: Vec<ControlInput> = cases.iter().map(|c| c.control.clone()).collect();
-    let measure = |regularize: bool| -> Result<Vec<Errors>> {
-        let motions = generator.generate_controlled(&requests, &controls, config, regularize)?;
-        Ok(motions.iter().zip(&controls).map(|(m, c)| errors(c, &recover_from_ric(m))).collect())
+    let mut measure = |regularize: bool, optimization: &OptimizationConfig| -> Result<Vec<Errors>> {
+        let motions = generator.generate_controlled(&requests, &controls, config, regularize, optimization, &mut *progress)?;
+        Ok(motions
+            .iter()
+            .zip(&controls)
+            .map(|(m, c)| {
+                let r = &m.report;
+                Errors {
+                    iterations: r.step_iterations.iter().sum::<usize>() + r.final_iterations,
+                    seconds: r.seconds.generation + r.seconds.step_optimization + r.seconds.final_optimization,
+                    ..errors(c, &recover_from_ric(&m.features))
+                }
+            })
+            .collect())
     };
-    let regularized = measure(true)?;
-    let base = measure(false)?;
-    Ok(Report { protocol, seed, regularized_summary: summary(&regularized), base_summary: summary(&base), cases, regularized, base })
+    let controlled = measure(true, optimization)?;
+    let base = if with_base { Some(measure(false, &OptimizationConfig::off())?) } else { None };
+    Ok(Report {
+        protocol,
+        seed,
+        optimization: *optimization,
+        controlled_summary: summary(&controlled),
+        base_summary: base.as_deref().map(summary),
+        cases,
+        controlled,
+        base,
+    })
 }

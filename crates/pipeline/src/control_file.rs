@@ -11,6 +11,9 @@
 //!   ```
 //!   `joint` is a name (`pelvis`, `left_wrist`, ...: the 22 of [`JOINT_NAMES`], or an alias
 //!   such as `root`, `r_hand`) or an index 0..=21; `length` and `text` are optional (the command line gives them otherwise);
+//!   Optional, for Logits Optimization: `"obstacles": [{"center": [0, 1, 2], "radius": 0.5,
+//!   "joints": ["pelvis"]}]` (spheres the listed joints stay outside), `"floor": true` (the feet
+//!   stay at or above y = 0) and `"weights": {"targets": 1, "obstacles": 1, "floor": 1}`;
 //! - a dense `.npy` `[frames, 22, 3]` where NaN (all three coordinates) means "not controlled".
 //!
 //! Start: the generated motion starts at the origin. When the pelvis is controlled at frame 0
@@ -22,6 +25,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use maskcontrol_control::{Sphere, Weights};
 use maskcontrol_motion::skeleton::{JOINT_NAMES, NUM_JOINTS};
 use serde::{Deserialize, Serialize};
 
@@ -44,6 +48,11 @@ pub struct ControlInput {
     pub length: Option<usize>,
     pub text: Option<String>,
     pub targets: Vec<Target>,
+    /// Spheres chosen joints stay outside (Logits Optimization only).
+    pub obstacles: Vec<Sphere>,
+    /// Keep the feet at or above the floor (Logits Optimization only).
+    pub floor: bool,
+    pub weights: Weights,
 }
 
 #[derive(Deserialize)]
@@ -69,13 +78,63 @@ struct Entry {
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
+struct ObstacleEntry {
+    center: [f64; 3],
+    radius: f64,
+    joints: Vec<JointRef>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 struct FileV1 {
     version: u32,
     #[serde(default)]
     length: Option<usize>,
     #[serde(default)]
     text: Option<String>,
+    #[serde(default)]
     targets: Vec<Entry>,
+    #[serde(default)]
+    obstacles: Vec<ObstacleEntry>,
+    #[serde(default)]
+    floor: bool,
+    #[serde(default)]
+    weights: Weights,
+}
+
+fn obstacle(origin: &str, o: &ObstacleEntry, k: usize) -> Result<Sphere> {
+    let what = format!("obstacle {k}");
+    if o.center.iter().any(|v| !v.is_finite() || v.abs() > 1e4) {
+        return Err(problem(origin, format!("{what}: center {:?} is not a finite position within 10 km", o.center)));
+    }
+    if !(o.radius.is_finite() && o.radius > 0.0 && o.radius <= 1e3) {
+        return Err(problem(origin, format!("{what}: radius {} is not a positive number of metres", o.radius)));
+    }
+    if o.joints.is_empty() {
+        return Err(problem(origin, format!("{what}: name the joints that stay outside (e.g. \"joints\": [\"pelvis\"])")));
+    }
+    let joints = o
+        .joints
+        .iter()
+        .map(|j| resolve(origin, j, k).map_err(|_| problem(origin, format!("{what}: unknown joint {}", joint_name_of(j)))))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(Sphere { center: o.center.map(|v| v as f32), radius: o.radius as f32, joints })
+}
+
+fn joint_name_of(j: &JointRef) -> String {
+    match j {
+        JointRef::Index(i) => format!("index {i}"),
+        JointRef::Name(n) => format!("{n:?}"),
+    }
+}
+
+fn check_weights(origin: &str, w: &Weights) -> Result<()> {
+    for (name, v) in [("targets", w.targets), ("obstacles", w.obstacles), ("floor", w.floor)] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(problem(origin, format!("weights.{name} = {v}: a weight is a finite number >= 0")));
+        }
+    }
+    Ok(())
 }
 
 fn problem(origin: &str, what: impl std::fmt::Display) -> PipelineError {
@@ -169,7 +228,16 @@ impl ControlInput {
                 }
             }
         }
-        Ok(Self { length: file.length, text: file.text, targets: Self::sorted(targets) })
+        check_weights(origin, &file.weights)?;
+        let obstacles = file.obstacles.iter().enumerate().map(|(k, o)| obstacle(origin, o, k)).collect::<Result<Vec<_>>>()?;
+        Ok(Self {
+            length: file.length,
+            text: file.text,
+            targets: Self::sorted(targets),
+            obstacles,
+            floor: file.floor,
+            weights: file.weights,
+        })
     }
 
     fn sorted(map: BTreeMap<(usize, usize), [f32; 3]>) -> Vec<Target> {
@@ -205,7 +273,7 @@ impl ControlInput {
                 }
             }
         }
-        Ok(Self { length: Some(shape[0]), text: None, targets: Self::sorted(map) })
+        Ok(Self { length: Some(shape[0]), targets: Self::sorted(map), ..Self::default() })
     }
 
     /// Read a `.json` control file or a dense `.npy`.
@@ -250,6 +318,24 @@ impl ControlInput {
             head.push(format!("  \"text\": {}", serde_json::to_string(t).expect("serialisable")));
         }
         head.push(format!("  \"targets\": [\n{}\n  ]", lines.join(",\n")));
+        if !self.obstacles.is_empty() {
+            let spheres: Vec<String> = self
+                .obstacles
+                .iter()
+                .map(|o| {
+                    let joints: Vec<&str> = o.joints.iter().map(|j| JOINT_NAMES[*j]).collect();
+                    let v = serde_json::json!({"center": o.center, "radius": o.radius, "joints": joints});
+                    format!("    {v}")
+                })
+                .collect();
+            head.push(format!("  \"obstacles\": [\n{}\n  ]", spheres.join(",\n")));
+        }
+        if self.floor {
+            head.push("  \"floor\": true".to_string());
+        }
+        if self.weights != Weights::default() {
+            head.push(format!("  \"weights\": {}", serde_json::to_string(&self.weights).expect("serialisable")));
+        }
         format!("{{\n{}\n}}\n", head.join(",\n"))
     }
 
@@ -270,10 +356,17 @@ impl ControlInput {
         }
     }
 
-    /// Every target moved by `-offset`.
+    /// Every target and obstacle moved by `-offset`.
     pub fn shifted(&self, offset: [f32; 3]) -> Self {
-        let targets = self.targets.iter().map(|t| Target { position: [0, 1, 2].map(|a| t.position[a] - offset[a]), ..*t }).collect();
-        Self { targets, ..self.clone() }
+        let shift = |p: [f32; 3]| [0, 1, 2].map(|a| p[a] - offset[a]);
+        let targets = self.targets.iter().map(|t| Target { position: shift(t.position), ..*t }).collect();
+        let obstacles = self.obstacles.iter().map(|o| Sphere { center: shift(o.center), ..o.clone() }).collect();
+        Self { targets, obstacles, ..self.clone() }
+    }
+
+    /// Whether Logits Optimization has anything to do for this input.
+    pub fn has_objective(&self) -> bool {
+        !self.targets.is_empty() || !self.obstacles.is_empty() || self.floor
     }
 
     /// Dense positions `[frames][22][3]` and mask `[frames][22]` (flattened) on a canvas of

@@ -6,16 +6,20 @@
 //! requests of the batch, nor on what ran before in the process.
 
 use std::path::Path;
+use std::time::Instant;
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
+use maskcontrol_control::{optimize_latent, LogitsOptimization, Objective, OptimizationConfig, StageReport, TermValues};
 use maskcontrol_mmm::generate::{
     generate_residual, padding_mask, unmask, BaseOutput, GenerationConfig, MaskedModel, NoHook, Sampling, StepHook,
 };
 use maskcontrol_mmm::{MaskTransformer, ResidualTransformer, SampleRngs};
+use maskcontrol_motion::tensor::recover_from_ric;
 use maskcontrol_motion::{Features, FEATURE_DIM, NUM_JOINTS};
 use maskcontrol_regularizer::{ControlBranch, ControlTargets, LogitsRegularizer, Regularized};
 use maskcontrol_rvq::{DifferentiableExpectation, RvqVae};
+use serde::Serialize;
 
 use crate::control_file::ControlInput;
 use crate::lengths::LengthRule;
@@ -32,6 +36,35 @@ pub struct Request {
     pub frames: usize,
     /// Seed of this motion's random stream.
     pub seed: u64,
+}
+
+/// A motion generated under control, and what its control did.
+#[derive(Clone, Debug)]
+pub struct Controlled {
+    pub features: Features,
+    pub report: ControlReport,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct ControlReport {
+    /// Whether the Logits Regularizer steered the unmasking.
+    pub regularized: bool,
+    /// Logits-optimisation iterations after each unmasking step (empty when off).
+    pub step_iterations: Vec<usize>,
+    /// Iterations on the final latent.
+    pub final_iterations: usize,
+    /// The objective's terms on the returned motion.
+    pub terms: TermValues,
+    pub seconds: Seconds,
+}
+
+/// Wall time per stage: the batch's time divided by its size (its requests run together).
+#[derive(Clone, Debug, Serialize)]
+pub struct Seconds {
+    /// Text encoding, unmasking (with the regularizer) and the residual layers.
+    pub generation: f64,
+    pub step_optimization: f64,
+    pub final_optimization: f64,
 }
 
 /// Requests per forward pass: they do not influence each other, this only bounds memory.
@@ -96,31 +129,80 @@ impl Generator {
         self.regularizer.as_ref().map(|(_, j)| j.as_slice())
     }
 
-    /// Raw features of one motion per request, steered towards each request's control targets
-    /// by the Logits Regularizer when `regularize` and the folder has one (else the plain
-    /// base: text only). Targets are in the canonical start frame (see
-    /// [`ControlInput::start_offset`]; the caller shifts them and the result).
+    /// One motion per request, steered towards its control input: by the Logits Regularizer
+    /// when `regularize` and the folder has one (else the plain base follows the text alone),
+    /// then by Logits Optimization as `optimization` says (per-step logits, final latent).
+    /// Targets are in the canonical start frame (see [`ControlInput::start_offset`]; the caller
+    /// shifts them and the result). `progress` hears of every optimisation iteration.
     pub fn generate_controlled(
         &self,
         requests: &[Request],
         controls: &[ControlInput],
         config: &GenerationConfig,
         regularize: bool,
-    ) -> Result<Vec<Features>> {
+        optimization: &OptimizationConfig,
+        progress: &mut dyn FnMut(u64),
+    ) -> Result<Vec<Controlled>> {
         assert_eq!(requests.len(), controls.len(), "one control input per request");
         for (r, c) in requests.iter().zip(controls) {
             c.check_length(r.frames, &format!("the control of \"{}\"", r.text))?;
         }
-        let Some((model, joints)) = self.regularizer.as_ref().filter(|_| regularize) else {
-            return self.generate(requests, config);
-        };
         self.check_requests(requests)?;
         let frames = self.lengths.canvas_tokens() * self.lengths.multiple;
         let mut out = Vec::with_capacity(requests.len());
         for (chunk, controls) in requests.chunks(CHUNK).zip(controls.chunks(CHUNK)) {
-            let targets = self.targets(controls, frames);
-            let regularized = Regularized { model, des: &self.decode, targets: &targets, joints, temperature: 1.0 };
-            out.extend(self.generate_chunk(&regularized, &mut NoHook, chunk, config)?);
+            let objective = Objective {
+                targets: self.targets(controls, frames),
+                obstacles: controls.iter().map(|c| c.obstacles.clone()).collect(),
+                floor: controls.iter().map(|c| c.floor).collect(),
+                weights: controls.iter().map(|c| c.weights).collect(),
+                lengths: chunk.iter().map(|r| r.frames).collect(),
+            };
+            let regularizer = self.regularizer.as_ref().filter(|_| regularize);
+            let clock = Instant::now();
+            let mut hook = LogitsOptimization {
+                des: &self.decode,
+                objective: &objective,
+                config: *optimization,
+                seeds: chunk.iter().map(|r| r.seed).collect(),
+                progress: &mut *progress,
+                reports: vec![],
+            };
+            let latent = match regularizer {
+                Some((model, joints)) => {
+                    let regularized = Regularized { model, des: &self.decode, targets: &objective.targets, joints, temperature: 1.0 };
+                    self.chunk_latent(&regularized, &mut hook, chunk, config)?
+                }
+                None => self.chunk_latent(&self.mmm, &mut hook, chunk, config)?,
+            };
+            let steps = std::mem::take(&mut hook.reports);
+            drop(hook);
+            let step_seconds: f64 = steps.iter().map(|r| r.seconds).sum();
+            let generation_seconds = clock.elapsed().as_secs_f64() - step_seconds;
+            let (latent, last) = match optimization.final_iters {
+                0 => (latent, StageReport::default()),
+                _ => optimize_latent(&self.decode, latent, &objective, optimization, &mut *progress),
+            };
+            let raw = self.decode.raw_features(latent);
+            let terms = objective.evaluate(recover_from_ric(raw.clone())).terms;
+            let features = self.crop(floats(raw)?, chunk)?;
+            let share = 1.0 / chunk.len() as f64;
+            for (k, features) in features.into_iter().enumerate() {
+                out.push(Controlled {
+                    features,
+                    report: ControlReport {
+                        regularized: regularizer.is_some(),
+                        step_iterations: steps.iter().map(|r| r.iterations[k]).collect(),
+                        final_iterations: last.iterations.get(k).copied().unwrap_or(0),
+                        terms: terms[k].clone(),
+                        seconds: Seconds {
+                            generation: generation_seconds * share,
+                            step_optimization: step_seconds * share,
+                            final_optimization: last.seconds * share,
+                        },
+                    },
+                });
+            }
         }
         Ok(out)
     }
@@ -205,6 +287,18 @@ impl Generator {
         requests: &[Request],
         config: &GenerationConfig,
     ) -> Result<Vec<Features>> {
+        let latent = self.chunk_latent(model, hook, requests, config)?;
+        self.crop(floats(self.decode.raw_features(latent))?, requests)
+    }
+
+    /// The latent `[b, canvas, code_dim]` of a chunk (base layer, then residual layers).
+    fn chunk_latent(
+        &self,
+        model: &dyn MaskedModel,
+        hook: &mut dyn StepHook,
+        requests: &[Request],
+        config: &GenerationConfig,
+    ) -> Result<Tensor<3>> {
         let texts: Vec<&str> = requests.iter().map(|r| r.text.as_str()).collect();
         let text = self.embed(&texts)?;
         let seeds: Vec<u64> = requests.iter().map(|r| r.seed).collect();
@@ -216,9 +310,12 @@ impl Generator {
             Some(r) => generate_residual(r, &base, text, &token_lens, config, &mut rngs),
             None => vec![],
         };
-        let latent = self.latent(&base, &residual, &token_lens, config);
-        let decoded = floats(self.decode.raw_features(latent))?;
-        let frames_total = canvas * self.lengths.multiple;
+        Ok(self.latent(&base, &residual, &token_lens, config))
+    }
+
+    /// Each request's frames of the decoded canvas (flat `[b, canvas frames, 263]`).
+    fn crop(&self, decoded: Vec<f32>, requests: &[Request]) -> Result<Vec<Features>> {
+        let frames_total = self.lengths.canvas_tokens() * self.lengths.multiple;
         requests
             .iter()
             .enumerate()

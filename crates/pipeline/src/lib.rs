@@ -31,7 +31,7 @@ pub mod text;
 pub mod text_checks;
 pub mod weights;
 
-pub use generator::{Generator, Request};
+pub use generator::{ControlReport, Controlled, Generator, Request, Seconds};
 pub use lengths::LengthRule;
 pub use model_dir::{Component, ModelDir};
 

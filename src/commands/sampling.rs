@@ -1,0 +1,146 @@
+//! Command-line options shared by the commands that generate: the sampler and Logits
+//! Optimization.
+
+use anyhow::{bail, Result};
+use clap::{Args, ValueEnum};
+use maskcontrol_control::{OptimizationConfig, Preset};
+use maskcontrol_mmm::generate::GenerationConfig;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SamplingArg {
+    /// MaskControl's sampler: Gumbel-softmax soft embeddings, decode from the logits, argmax
+    /// residual layers.
+    Soft,
+    /// MoMask's: ids drawn from the top-k softmax at the temperature, decode from ids, residual
+    /// layers drawn from their top-k.
+    Ids,
+}
+
+impl SamplingArg {
+    /// The sampler's defaults.
+    pub fn config(self) -> GenerationConfig {
+        match self {
+            SamplingArg::Soft => GenerationConfig::default(),
+            SamplingArg::Ids => GenerationConfig::momask(),
+        }
+    }
+}
+
+#[derive(Args, Clone, Debug)]
+pub struct SamplerArgs {
+    /// Unmasking steps.
+    #[arg(long, default_value_t = 10)]
+    pub steps: usize,
+    /// Classifier-free guidance scale of the base layer.
+    #[arg(long, default_value_t = 4.0)]
+    pub cfg: f64,
+    /// Classifier-free guidance scale of the residual layers.
+    #[arg(long, default_value_t = 5.0)]
+    pub res_cfg: f64,
+    /// Softmax temperature of the base layer's sampling and decoding.
+    #[arg(long, default_value_t = 1.0)]
+    pub temperature: f64,
+    /// Keep only the top (1 - ratio) of the codes before sampling [default: none for soft,
+    /// 0.9 for ids].
+    #[arg(long)]
+    pub topk: Option<f64>,
+    #[arg(long, value_enum, default_value_t = SamplingArg::Soft)]
+    pub sampling: SamplingArg,
+    /// Soft sampling without Gumbel noise on the logits.
+    #[arg(long)]
+    pub no_gumbel: bool,
+}
+
+impl SamplerArgs {
+    pub fn config(&self) -> Result<GenerationConfig> {
+        if self.steps == 0 {
+            bail!("--steps must be at least 1");
+        }
+        if !(self.temperature.is_finite() && self.temperature > 0.0) {
+            bail!("--temperature must be a positive number");
+        }
+        let base = self.sampling.config();
+        let topk_ratio = match self.sampling {
+            SamplingArg::Soft => self.topk,
+            SamplingArg::Ids => Some(self.topk.unwrap_or(0.9)),
+        };
+        Ok(GenerationConfig {
+            steps: self.steps,
+            cond_scale: self.cfg,
+            res_cond_scale: self.res_cfg,
+            temperature: self.temperature,
+            topk_ratio,
+            gumbel: base.gumbel && !self.no_gumbel,
+            ..base
+        })
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum PresetArg {
+    /// 100 iterations on the final latent.
+    Fast,
+    /// 600 iterations on the final latent.
+    Medium,
+    /// 100 iterations after each unmasking step, then 600 on the final latent.
+    Accurate,
+    /// No Logits Optimization (the regularizer alone, or the base).
+    Off,
+}
+
+#[derive(Args, Clone, Debug)]
+pub struct OptimizationArgs {
+    /// Logits Optimization preset (reference §6.4).
+    #[arg(long, value_enum, default_value_t = PresetArg::Accurate)]
+    pub preset: PresetArg,
+    /// Iterations on the logits after each unmasking step [default: the preset's].
+    #[arg(long)]
+    pub step_iters: Option<usize>,
+    /// Iterations on the final latent [default: the preset's].
+    #[arg(long)]
+    pub final_iters: Option<usize>,
+    /// AdamW learning rate of both stages.
+    #[arg(long, default_value_t = 0.06)]
+    pub lr: f64,
+    /// A motion stops optimising once every target is within this many metres and its
+    /// obstacle and floor terms are zero (0: always run every iteration, as the reference).
+    #[arg(long, default_value_t = 0.001)]
+    pub tolerance: f64,
+}
+
+impl OptimizationArgs {
+    pub fn config(&self) -> Result<OptimizationConfig> {
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            bail!("--lr must be a positive number");
+        }
+        if !(self.tolerance.is_finite() && self.tolerance >= 0.0) {
+            bail!("--tolerance must be a number of metres >= 0");
+        }
+        let mut c = match self.preset {
+            PresetArg::Fast => OptimizationConfig::preset(Preset::Fast),
+            PresetArg::Medium => OptimizationConfig::preset(Preset::Medium),
+            PresetArg::Accurate => OptimizationConfig::preset(Preset::Accurate),
+            PresetArg::Off => OptimizationConfig::off(),
+        };
+        c.step_iters = self.step_iters.unwrap_or(c.step_iters);
+        c.final_iters = self.final_iters.unwrap_or(c.final_iters);
+        c.adam.lr = self.lr;
+
+        c.tolerance = (self.tolerance > 0.0).then_some(self.tolerance);
+        Ok(c)
+    }
+
+    pub fn name(&self) -> &'static str {
+        match self.preset {
+            PresetArg::Fast => "fast",
+            PresetArg::Medium => "medium",
+            PresetArg::Accurate => "accurate",
+            PresetArg::Off => "off",
+        }
+    }
+}
+
+/// Total optimisation iterations one batch of `config` runs at most.
+pub fn planned_iterations(config: &OptimizationConfig, steps: usize) -> u64 {
+    (config.step_iters * steps + config.final_iters) as u64
+}
