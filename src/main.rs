@@ -39,6 +39,9 @@ enum Command {
     /// Make control files (joint targets for `generate --control`).
     #[command(subcommand)]
     Control(commands::control::Control),
+    /// Export motions to other formats (BVH).
+    #[command(subcommand)]
+    Export(commands::export::Export),
     /// Assemble and inspect model folders.
     #[command(subcommand)]
     Model(commands::model::Model),
@@ -76,6 +79,7 @@ fn main() -> ExitCode {
         Command::Text(c) => commands::text::run(c, cli.backend),
         Command::Generate(c) => commands::generate::run(c, cli.backend),
         Command::Control(c) => commands::control::run(c),
+        Command::Export(c) => commands::export::run(c),
         Command::Eval(c) => commands::eval::run(c, cli.backend),
         Command::Model(c) => commands::model::run(c),
         Command::Backends => backend::check(cli.backend.unwrap_or(backend::Backend::Cpu)),

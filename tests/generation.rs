@@ -227,3 +227,50 @@ fn logits_optimization_reaches_a_target_given_as_json_or_dense_and_avoids_an_obs
     assert!(inside(&free) < 0.05, "the free pelvis passes through the centre");
     assert!(inside(&moved) > 0.37, "the pelvis stays outside the sphere: closest {} m; {}", inside(&moved), avoided["terms"]);
 }
+
+#[test]
+fn bvh_export_reads_back_with_our_importer() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path();
+    // A real HumanML3D motion (a rigid skeleton): every joint comes back within 1 cm.
+    let joints_file = repo().join("../shared/data/humanml3d-samples/012314_new_joints.npy");
+    let out = dir.join("gt.bvh");
+    let o = maskcontrol(&["export", "bvh", "--joints", path_str(&joints_file), "--out", path_str(&out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let truth = maskcontrol_data::humanml3d::read_joints(&joints_file).unwrap();
+    let bvh = maskcontrol_data::bvh::Bvh::parse(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(bvh.num_frames(), truth.len());
+    assert_eq!(bvh.joints.len(), 22);
+    let read = bvh.global_positions();
+    let mut worst = 0.0f64;
+    for (t, frame) in truth.frames.iter().enumerate() {
+        for (j, p) in frame.iter().enumerate() {
+            let q = read[t][bvh.joint_index(maskcontrol_data::bvh::SMPL_NAMES[j]).unwrap()];
+            worst = worst.max((0..3).map(|a| (p[a] - q[a]).powi(2)).sum::<f64>().sqrt());
+        }
+    }
+    assert!(worst < 0.01, "{worst} m");
+    // Bad input: a file that is not joints.
+    let features = repo().join("../shared/data/humanml3d-samples/012314_new_joint_vecs.npy");
+    let o = maskcontrol(&["export", "bvh", "--joints", path_str(&features), "--out", path_str(&dir.join("bad.bvh"))]);
+    assert_clean_failure(&o, "012314_new_joint_vecs.npy");
+    assert!(!dir.join("bad.bvh").exists());
+    // generate --bvh writes one next to the motion.
+    let encoder = text_encoder();
+    let gen = dir.join("gen");
+    let o = maskcontrol(&[
+        "generate",
+        "--text",
+        "a person waves",
+        "--length",
+        "80",
+        "--bvh",
+        "--text-encoder",
+        path_str(&encoder),
+        "--out",
+        path_str(&gen),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bvh = maskcontrol_data::bvh::Bvh::parse(&std::fs::read_to_string(gen.join("motion.bvh")).unwrap()).unwrap();
+    assert_eq!(bvh.num_frames(), 80);
+}

@@ -52,6 +52,10 @@ pub struct GenerateArgs {
     /// Sentence encoder folder [default: $MASKCONTROL_HOME/data/text-encoder/all-MiniLM-L6-v2].
     #[arg(long)]
     text_encoder: Option<PathBuf>,
+    /// Also write motion.bvh (the 22-joint SMPL-named skeleton, rotations solved from the
+    /// joints; see `export bvh`).
+    #[arg(long)]
+    bvh: bool,
     /// Output folder: joints.npy, features.npy and motion.html per motion (and report.json and
     /// control.json with --control).
     #[arg(long)]
@@ -141,10 +145,29 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
         }
         write_features(&dir.join("features.npy"), features)?;
         write_joints(&dir.join("joints.npy"), &joints)?;
+        if a.bvh {
+            let error = super::export::write_bvh_file(&joints, &dir.join("motion.bvh"))?;
+            if error > 0.01 {
+                eprintln!("warning: {}: the BVH puts a joint {:.1} cm from the motion's", dir.join("motion.bvh").display(), error * 100.0);
+            }
+        }
         let markers: Vec<viewer::Marker> = control
             .iter()
-            .flat_map(|c| &c.targets)
-            .map(|t| viewer::Marker { frame: Some(t.frame), position: t.position.map(|v| v as f64) })
+            .flat_map(|c| {
+                let targets = c.targets.iter().map(|t| {
+                    let position = t.position.map(f64::from);
+                    let reached = joints.frames.get(t.frame).map(|f| f[t.joint]);
+                    let error_m = reached.map(|r| (0..3).map(|a| (r[a] - position[a]).powi(2)).sum::<f64>().sqrt());
+                    viewer::Marker { frame: Some(t.frame), position, error_m, radius: None }
+                });
+                let spheres = c.obstacles.iter().map(|o| viewer::Marker {
+                    frame: None,
+                    position: o.center.map(f64::from),
+                    error_m: None,
+                    radius: Some(o.radius as f64),
+                });
+                targets.chain(spheres).collect::<Vec<_>>()
+            })
             .collect();
         viewer::write(&dir.join("motion.html"), &joints, &request.text, FPS, &markers)?;
         maskcontrol_data::fsutil::write_text_atomic(&dir.join("prompt.txt"), &format!("{}#{}\n", request.text, features.len()))?;
@@ -238,7 +261,12 @@ fn control_report(
         "obstacles": control.obstacles,
         "floor": control.floor,
         "weights": control.weights,
-        "terms": {"targets_mse": report.terms.targets, "obstacles": report.terms.obstacles, "floor": report.terms.floor},
+        "terms": {
+            "targets_mse": report.terms.targets,
+            "obstacles": report.terms.obstacles,
+            "floor": report.terms.floor,
+            "bones_mse": report.terms.bones,
+        },
         "iterations": {
             "per_step": report.step_iterations,
             "final": report.final_iterations,

@@ -1,6 +1,7 @@
 pub mod control;
 pub mod dataset;
 pub mod eval;
+pub mod export;
 pub mod generate;
 pub mod model;
 pub mod motion;

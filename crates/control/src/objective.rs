@@ -3,7 +3,7 @@
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
-use maskcontrol_motion::skeleton::{LEFT_FOOT_JOINTS, NUM_JOINTS, RIGHT_FOOT_JOINTS};
+use maskcontrol_motion::skeleton::{HUMANML3D_BONE_LENGTHS, LEFT_FOOT_JOINTS, NUM_JOINTS, PARENTS, RIGHT_FOOT_JOINTS};
 use maskcontrol_regularizer::ControlTargets;
 use serde::{Deserialize, Serialize};
 
@@ -23,11 +23,15 @@ pub struct Weights {
     pub targets: f64,
     pub obstacles: f64,
     pub floor: f64,
+    /// Keeps the bones at HumanML3D's lengths. The decoded skeleton is not rigid, and without
+    /// this term the optimisation reaches a target partly by stretching the limbs towards it
+    /// (the reference has no such term).
+    pub bones: f64,
 }
 
 impl Default for Weights {
     fn default() -> Self {
-        Self { targets: 1.0, obstacles: 1.0, floor: 1.0 }
+        Self { targets: 1.0, obstacles: 1.0, floor: 1.0, bones: 1.0 }
     }
 }
 
@@ -53,6 +57,8 @@ pub struct TermValues {
     pub targets: f64,
     pub obstacles: f64,
     pub floor: f64,
+    /// Mean squared deviation of the bone lengths from HumanML3D's (m²).
+    pub bones: f64,
     /// The largest distance (m) between a target and its joint; 0 without targets.
     pub worst_target_m: f64,
 }
@@ -151,6 +157,21 @@ impl Objective {
         ((-y).clamp_min(0.0) * w).reshape([b, f * feet.len()]).sum_dim(1).reshape([b]) / count
     }
 
+    /// Mean over valid frames and the 21 bones of `(length - HumanML3D's length)^2` per sample.
+    fn bone_term(&self, joints: &Tensor<4>) -> Tensor<1> {
+        let [b, f, j, _] = joints.dims();
+        let device = joints.device();
+        let parents: Vec<i64> = PARENTS[1..].iter().map(|p| *p as i64).collect();
+        let index = Tensor::<1, Int>::from_data(TensorData::new(parents, [j - 1]), &device);
+        let children = joints.clone().narrow(2, 1, j - 1);
+        let lengths = (children - joints.clone().select(2, index)).square().sum_dim(3).clamp_min(1e-12).sqrt().reshape([b, f, j - 1]);
+        let reference: Vec<f32> = HUMANML3D_BONE_LENGTHS[1..].iter().map(|l| *l as f32).collect();
+        let reference = Tensor::<1>::from_data(TensorData::new(reference, [j - 1]), &device).reshape([1, 1, j - 1]);
+        let w = self.frame_weights(f, &device).reshape([b, f, 1]);
+        let count = (w.clone().reshape([b, f]).sum_dim(1).reshape([b]) * (j - 1) as f64).clamp_min(1.0);
+        ((lengths - reference).square() * w).reshape([b, f * (j - 1)]).sum_dim(1).reshape([b]) / count
+    }
+
     /// The weighted per-sample loss `[b]` of `joints` `[b, frames, 22, 3]`, and its terms.
     pub fn evaluate(&self, joints: Tensor<4>) -> Evaluation {
         assert_eq!(joints.dims()[2], NUM_JOINTS, "joints [b, frames, 22, 3]");
@@ -163,12 +184,21 @@ impl Objective {
         let (targets, worst) = self.target_term(&joints);
         let obstacles = self.obstacle_term(&joints);
         let floor = self.floor_term(&joints);
-        let loss =
-            targets.clone() * weight(|w| w.targets) + obstacles.clone() * weight(|w| w.obstacles) + floor.clone() * weight(|w| w.floor);
+        let bones = self.bone_term(&joints);
+        let loss = targets.clone() * weight(|w| w.targets)
+            + obstacles.clone() * weight(|w| w.obstacles)
+            + floor.clone() * weight(|w| w.floor)
+            + bones.clone() * weight(|w| w.bones);
         let host = |t: Tensor<1>| t.detach().into_data().convert::<f32>().try_to_vec::<f32>().expect("floats");
-        let (t, o, fl, w) = (host(targets), host(obstacles), host(floor), host(worst));
+        let (t, o, fl, bo, w) = (host(targets), host(obstacles), host(floor), host(bones), host(worst));
         let terms = (0..b)
-            .map(|k| TermValues { targets: t[k] as f64, obstacles: o[k] as f64, floor: fl[k] as f64, worst_target_m: w[k] as f64 })
+            .map(|k| TermValues {
+                targets: t[k] as f64,
+                obstacles: o[k] as f64,
+                floor: fl[k] as f64,
+                bones: bo[k] as f64,
+                worst_target_m: w[k] as f64,
+            })
             .collect();
         Evaluation { loss, terms }
     }

@@ -187,6 +187,13 @@ mod tests {
         )
     }
 
+    /// Targets with the reference's terms only: the random tokenizer's skeleton has no
+    /// particular bone lengths, so the bone term is tested on its own below.
+    fn reference(targets: ControlTargets, lengths: Vec<usize>) -> Objective {
+        let b = lengths.len();
+        Objective { weights: vec![Weights { bones: 0.0, ..Weights::default() }; b], ..Objective::targets(targets, lengths) }
+    }
+
     fn latent(b: usize, n: usize, device: &Device) -> Tensor<3> {
         Tensor::random([b, n, 16], Distribution::Normal(0.0, 0.3), device)
     }
@@ -208,7 +215,7 @@ mod tests {
         let des = des(&device);
         let (n, frames) = (8, 32);
         let goal = [0.4, 1.1, -0.3];
-        let objective = Objective::targets(targets(1, frames, &[(0, 20, 0, goal)], &device), vec![frames]);
+        let objective = reference(targets(1, frames, &[(0, 20, 0, goal)], &device), vec![frames]);
         let start = latent(1, n, &device);
         let before = distance(joint(&des.joints(start.clone()), 0, 20, 0), goal);
         let config = OptimizationConfig { final_iters: 400, ..OptimizationConfig::preset(Preset::Medium) };
@@ -232,10 +239,10 @@ mod tests {
         let start = latent(2, n, &device);
         let both = targets(2, frames, &[(0, 10, 0, [0.3, 1.0, 0.2]), (1, 25, 15, [0.0, 2.5, 1.0])], &device);
         let config = OptimizationConfig { final_iters: 60, ..OptimizationConfig::preset(Preset::Fast) };
-        let (batch, report) = optimize_latent(&des, start.clone(), &Objective::targets(both, vec![frames; 2]), &config, &mut |_| {});
+        let (batch, report) = optimize_latent(&des, start.clone(), &reference(both, vec![frames; 2]), &config, &mut |_| {});
         let alone_targets = targets(1, frames, &[(0, 10, 0, [0.3, 1.0, 0.2])], &device);
         let (alone, _) =
-            optimize_latent(&des, start.slice([0..1, 0..n, 0..16]), &Objective::targets(alone_targets, vec![frames]), &config, &mut |_| {});
+            optimize_latent(&des, start.slice([0..1, 0..n, 0..16]), &reference(alone_targets, vec![frames]), &config, &mut |_| {});
         let diff = (batch.slice([0..1, 0..n, 0..16]) - alone).abs().max().into_scalar::<f32>();
         assert!(diff < 1e-4, "sample 0 differs by {diff} between batch and alone (iterations {:?})", report.iterations);
     }
@@ -252,7 +259,7 @@ mod tests {
         // A sphere around the pelvis of frame 12 (0.3 m), which the pelvis must leave.
         let pelvis = joint(&joints, 0, 12, 0);
         let sphere = Sphere { center: pelvis, radius: 0.3, joints: vec![0] };
-        let mut objective = Objective::targets(targets(1, frames, &[], &device), vec![frames]);
+        let mut objective = reference(targets(1, frames, &[], &device), vec![frames]);
         objective.obstacles = vec![vec![sphere]];
         let config = OptimizationConfig { final_iters: 300, ..OptimizationConfig::preset(Preset::Fast) };
         let before = objective.evaluate(joints).terms[0].obstacles;
@@ -264,7 +271,7 @@ mod tests {
         // The floor: lower everything by 1 m through a target on the pelvis, then ask for the
         // floor too: the feet come back above y = 0 although the target pulls down.
         let low = [pelvis[0], pelvis[1] - 1.0, pelvis[2]];
-        let mut objective = Objective::targets(targets(1, frames, &[(0, 12, 0, low)], &device), vec![frames]);
+        let mut objective = reference(targets(1, frames, &[(0, 12, 0, low)], &device), vec![frames]);
         let (sunk, _) = optimize_latent(&des, start.clone(), &objective, &config, &mut |_| {});
         let floor_before = {
             let mut with_floor = objective.clone();
@@ -272,12 +279,31 @@ mod tests {
             with_floor.evaluate(des.joints(sunk)).terms[0].floor
         };
         objective.floor = vec![true];
-        objective.weights = vec![Weights { floor: 10.0, ..Weights::default() }];
+        objective.weights = vec![Weights { floor: 10.0, bones: 0.0, ..Weights::default() }];
         let (lifted, report) = optimize_latent(&des, start, &objective, &config, &mut |_| {});
         let feet_y = |j: &Tensor<4>| j.clone().slice([0..1, 0..frames, 7..12, 1..2]).min().into_scalar::<f32>();
         assert!(floor_before > 0.01, "the target alone sinks the feet ({floor_before})");
         assert!(report.terms[0].floor < 0.1 * floor_before, "floor penalty {floor_before} -> {}", report.terms[0].floor);
         assert!(feet_y(&des.joints(lifted)) > -0.05);
+    }
+
+    #[test]
+    fn the_bone_term_pulls_the_bones_towards_humanml3d_lengths() {
+        let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+        let device = Device::flex();
+        device.seed(8);
+        let des = des_with(1.0, &device);
+        let (n, frames) = (8, 32);
+        let objective = Objective::targets(targets(1, frames, &[], &device), vec![frames]);
+        let start = latent(1, n, &device);
+        let before = objective.evaluate(des.joints(start.clone())).terms[0].bones;
+        // Bones alone are not a goal a motion "meets": give it a target so that it runs.
+        let mut with_target = Objective::targets(targets(1, frames, &[(0, 0, 0, [0.0, 0.9, 0.0])], &device), vec![frames]);
+        with_target.weights = vec![Weights { targets: 0.0, ..Weights::default() }];
+        let config = OptimizationConfig { final_iters: 200, tolerance: None, ..OptimizationConfig::preset(Preset::Fast) };
+        let (x, _) = optimize_latent(&des, start, &with_target, &config, &mut |_| {});
+        let after = objective.evaluate(des.joints(x)).terms[0].bones;
+        assert!(after < 0.4 * before, "bone term {before} -> {after}");
     }
 
     #[test]
@@ -292,7 +318,7 @@ mod tests {
         let other = Tensor::<3>::random([1, n, c], Distribution::Normal(0.0, 4.0), &device);
         let wrist = 21;
         let goal = joint(&des.joints_of_logits(other, None, &padding, 1.0, None), 0, 16, wrist);
-        let objective = Objective::targets(targets(1, frames, &[(0, 16, wrist, goal)], &device), vec![frames]);
+        let objective = reference(targets(1, frames, &[(0, 16, wrist, goal)], &device), vec![frames]);
         let config = OptimizationConfig { step_iters: 50, tolerance: None, ..OptimizationConfig::preset(Preset::Accurate) };
         let mut progress = |_| {};
         let mut hook =

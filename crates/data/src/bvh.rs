@@ -242,6 +242,88 @@ fn parse_motion(section: &str, first_line: usize, num_channels: usize) -> Result
     Ok((frame_time, values))
 }
 
+/// SMPL's names of the 22 HumanML3D joints, as BVH joint names.
+pub const SMPL_NAMES: [&str; 22] = [
+    "Pelvis",
+    "L_Hip",
+    "R_Hip",
+    "Spine1",
+    "L_Knee",
+    "R_Knee",
+    "Spine2",
+    "L_Ankle",
+    "R_Ankle",
+    "Spine3",
+    "L_Foot",
+    "R_Foot",
+    "Neck",
+    "L_Collar",
+    "R_Collar",
+    "Head",
+    "L_Shoulder",
+    "R_Shoulder",
+    "L_Elbow",
+    "R_Elbow",
+    "L_Wrist",
+    "R_Wrist",
+];
+
+/// A rig as BVH text on the 22-joint SMPL-named skeleton: metres, Y up, `fps` frames per
+/// second, the root with `Xposition Yposition Zposition Zrotation Yrotation Xrotation`, the
+/// others with `Zrotation Yrotation Xrotation`; each end joint gets a 5 cm End Site along its bone.
+pub fn write_bvh(rig: &maskcontrol_motion::rig::Rig, fps: f64) -> String {
+    use maskcontrol_motion::quat::{normalize, scale};
+    use maskcontrol_motion::rig::euler_zyx_degrees;
+    use maskcontrol_motion::skeleton::PARENTS;
+    use std::fmt::Write;
+    let children = |j: usize| (0..22).filter(move |c| PARENTS[*c] == j as i32);
+    let mut order = Vec::new();
+    let mut text = String::from("HIERARCHY\n");
+    fn v3(v: [f64; 3]) -> String {
+        format!("{:.6} {:.6} {:.6}", v[0], v[1], v[2])
+    }
+    fn joint(
+        j: usize,
+        depth: usize,
+        rig: &maskcontrol_motion::rig::Rig,
+        text: &mut String,
+        order: &mut Vec<usize>,
+        children: &dyn Fn(usize) -> Vec<usize>,
+    ) {
+        let pad = "  ".repeat(depth);
+        let kind = if depth == 0 { "ROOT" } else { "JOINT" };
+        let _ = writeln!(text, "{pad}{kind} {}\n{pad}{{", SMPL_NAMES[j]);
+        let _ = writeln!(text, "{pad}  OFFSET {}", v3(rig.offsets[j]));
+        let channels = if depth == 0 {
+            "CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation"
+        } else {
+            "CHANNELS 3 Zrotation Yrotation Xrotation"
+        };
+        let _ = writeln!(text, "{pad}  {channels}");
+        order.push(j);
+        let kids = children(j);
+        if kids.is_empty() {
+            let tip = scale(normalize(rig.offsets[j]), 0.05);
+            let _ = writeln!(text, "{pad}  End Site\n{pad}  {{\n{pad}    OFFSET {}\n{pad}  }}", v3(tip));
+        }
+        for c in kids {
+            joint(c, depth + 1, rig, text, order, children);
+        }
+        let _ = writeln!(text, "{pad}}}");
+    }
+    joint(0, 0, rig, &mut text, &mut order, &|j| children(j).collect());
+    let _ = writeln!(text, "MOTION\nFrames: {}\nFrame Time: {:.8}", rig.local.len(), 1.0 / fps);
+    for (local, root) in rig.local.iter().zip(&rig.root) {
+        let mut values = vec![v3(*root)];
+        values.extend(order.iter().map(|j| {
+            let [z, y, x] = euler_zyx_degrees(&local[*j]);
+            format!("{z:.6} {y:.6} {x:.6}")
+        }));
+        let _ = writeln!(text, "{}", values.join(" "));
+    }
+    text
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -267,6 +349,43 @@ Frame Time: 0.0333333
 0 100 0 0 0 0 0 0 0
 1 100 0 0 0 90 0 0 0
 ";
+
+    #[test]
+    fn an_exported_rig_reads_back_to_its_positions() {
+        use maskcontrol_motion::rig::solve;
+        use maskcontrol_motion::Joints;
+        // A pose with every bone off its axis, turned and moved over 10 frames (rigid).
+        let pose: [[f64; 3]; 22] = std::array::from_fn(|j| {
+            let mut p = [0.0, 0.9, 0.0];
+            let mut k = j;
+            while k != 0 {
+                p = maskcontrol_motion::quat::add(p, [0.05 * (k as f64).sin(), -0.1 + 0.02 * k as f64, 0.04 * (k as f64).cos()]);
+                k = maskcontrol_motion::skeleton::PARENTS[k] as usize;
+            }
+            p
+        });
+        let frames = (0..10)
+            .map(|t| {
+                let m = maskcontrol_motion::quat::axis_rotation(1, 9.0 * t as f64);
+                pose.map(|p| {
+                    maskcontrol_motion::quat::add(matvec3(&m, maskcontrol_motion::quat::sub(p, pose[0])), [0.1 * t as f64, 0.9, 0.0])
+                })
+            })
+            .collect();
+        let joints = Joints { frames };
+        let text = write_bvh(&solve(&joints).unwrap(), 20.0);
+        let bvh = Bvh::parse(&text).unwrap();
+        assert_eq!(bvh.num_frames(), 10);
+        assert!((bvh.fps() - 20.0).abs() < 1e-6);
+        let back = bvh.global_positions();
+        for (t, frame) in joints.frames.iter().enumerate() {
+            for (j, p) in frame.iter().enumerate() {
+                let q = back[t][bvh.joint_index(SMPL_NAMES[j]).unwrap()];
+                let d = (0..3).map(|a| (p[a] - q[a]).powi(2)).sum::<f64>().sqrt();
+                assert!(d < 1e-5, "frame {t} joint {j}: {d} m");
+            }
+        }
+    }
 
     #[test]
     fn forward_kinematics_applies_rotations_in_channel_order() {

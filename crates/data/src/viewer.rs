@@ -11,10 +11,14 @@ use crate::Result;
 const TEMPLATE: &str = include_str!("../assets/viewer.html");
 
 /// A point to show with the motion (e.g. a control target), on one frame or on all.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Default)]
 pub struct Marker {
     pub frame: Option<usize>,
     pub position: [f64; 3],
+    /// How far the motion ended from it (m): green under 1 cm, amber under 5 cm, red beyond.
+    pub error_m: Option<f64>,
+    /// Drawn as a sphere of this radius (m) (an obstacle) instead of a dot.
+    pub radius: Option<f64>,
 }
 
 fn round(x: f64) -> f64 {
@@ -25,7 +29,9 @@ pub fn render(joints: &Joints, title: &str, fps: f64, markers: &[Marker]) -> Str
     let frames: Vec<Vec<[f64; 3]>> = joints.frames.iter().map(|p| p.iter().map(|v| v.map(round)).collect()).collect();
     let targets: Vec<serde_json::Value> = markers
         .iter()
-        .map(|m| serde_json::json!({ "frame": m.frame, "always": m.frame.is_none(), "position": m.position.map(round) }))
+        .map(|m| {
+            serde_json::json!({ "frame": m.frame, "always": m.frame.is_none(), "position": m.position.map(round), "error": m.error_m, "radius": m.radius })
+        })
         .collect();
     let data = serde_json::json!({ "title": title, "fps": fps, "joints": frames, "targets": targets });
     // `</` would end the script element early.

@@ -5,6 +5,7 @@
 //!   normalisation;
 //! - [`process`]: joint positions -> features, as HumanML3D's processing script computes them;
 //! - [`retarget`]: uniform skeleton, canonical placement, mirroring, resampling;
+//! - [`rig`]: joint rotations solved from positions (for BVH export);
 //! - [`tensor`]: the same maths as batched, differentiable Burn tensor ops.
 //!
 //! This crate does no file or terminal I/O; see `maskcontrol-data` for that.
@@ -13,6 +14,7 @@ pub mod features;
 pub mod process;
 pub mod quat;
 pub mod retarget;
+pub mod rig;
 pub mod skeleton;
 pub mod tensor;
 

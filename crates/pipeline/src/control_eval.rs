@@ -95,16 +95,22 @@ pub struct Report {
     pub base_summary: Option<Summary>,
 }
 
-/// `count` clips spread over `split` (the mirrored copies skipped), each with its first
-/// caption, its length cut to what generation takes, and targets drawn with `seed`.
+/// `count` clips of `split` (the mirrored copies skipped, and those shorter than generation
+/// takes), in an order shuffled once and for all so that every protocol and seed sees the same
+/// clips, each with its first caption, its length cut to what generation takes, and targets
+/// drawn with `seed`.
 pub fn cases(dataset: &Dataset, split: Split, count: usize, protocol: Protocol, seed: u64, generator: &Generator) -> Result<Vec<Case>> {
     let lengths = generator.lengths();
-    let ids: Vec<String> = dataset.ids(split)?.into_iter().filter(|id| !id.starts_with('M')).collect();
-    let step = (ids.len() as f64 / count.max(1) as f64).max(1.0);
+    let mut ids: Vec<String> = dataset.ids(split)?.into_iter().filter(|id| !id.starts_with('M')).collect();
+    ids.sort();
+    rand::seq::SliceRandom::shuffle(ids.as_mut_slice(), &mut ChaCha8Rng::seed_from_u64(0x00c0_ffee));
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut out = Vec::new();
-    for k in 0..count.min(ids.len()) {
-        let id = &ids[(k as f64 * step) as usize];
+    for id in &ids {
+        if out.len() == count {
+            break;
+        }
+        let k = out.len();
         let Some(caption) = dataset.captions(id)?.into_iter().next() else { continue };
         let truth = dataset.joints(id)?;
         let frames = (truth.len().min(lengths.max_frames) / lengths.multiple) * lengths.multiple;

@@ -129,7 +129,7 @@ fn joint_name_of(j: &JointRef) -> String {
 }
 
 fn check_weights(origin: &str, w: &Weights) -> Result<()> {
-    for (name, v) in [("targets", w.targets), ("obstacles", w.obstacles), ("floor", w.floor)] {
+    for (name, v) in [("targets", w.targets), ("obstacles", w.obstacles), ("floor", w.floor), ("bones", w.bones)] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(problem(origin, format!("weights.{name} = {v}: a weight is a finite number >= 0")));
         }
