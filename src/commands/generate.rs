@@ -52,6 +52,10 @@ pub struct GenerateArgs {
     /// Sentence encoder folder [default: $MASKCONTROL_HOME/data/text-encoder/all-MiniLM-L6-v2].
     #[arg(long)]
     text_encoder: Option<PathBuf>,
+    /// Also write motion.png: a still picture of the motion at six moments with its targets
+    /// (coloured by their error) and obstacles.
+    #[arg(long)]
+    png: bool,
     /// Also write motion.bvh (the 22-joint SMPL-named skeleton, rotations solved from the
     /// joints; see `export bvh`).
     #[arg(long)]
@@ -170,6 +174,9 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
             })
             .collect();
         viewer::write(&dir.join("motion.html"), &joints, &request.text, FPS, &markers)?;
+        if a.png {
+            maskcontrol_data::picture::write_png(&dir.join("motion.png"), &joints, &markers)?;
+        }
         maskcontrol_data::fsutil::write_text_atomic(&dir.join("prompt.txt"), &format!("{}#{}\n", request.text, features.len()))?;
         if let Some(c) = &control {
             maskcontrol_data::fsutil::write_text_atomic(&dir.join("control.json"), &c.to_json())?;

@@ -12,6 +12,7 @@ pub mod fsutil;
 pub mod humanml3d;
 pub mod jointmap;
 pub mod npy;
+pub mod picture;
 pub mod prepare;
 pub mod viewer;
 

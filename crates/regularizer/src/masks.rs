@@ -72,18 +72,16 @@ mod tests {
     use super::*;
     use crate::CONTROL_JOINTS;
 
-    fn lcg(seed: u64) -> impl FnMut() -> f64 {
-        let mut s = seed;
-        move || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        }
+    /// Uniform numbers from the sampler's own per-sample stream.
+    fn uniform(seed: u64) -> impl FnMut() -> f64 {
+        let mut rngs = maskcontrol_mmm::SampleRngs::new(&[seed]);
+        move || rngs.uniform(0)
     }
 
     #[test]
     fn masks_stay_inside_each_length_and_on_the_right_joints() {
         let lengths = [40, 196, 1, 100];
-        let mut u = lcg(7);
+        let mut u = uniform(7);
         for mode in [ControlMode::Trajectory, ControlMode::Random, ControlMode::Cross] {
             for _ in 0..50 {
                 let m = sample_masks(mode, &lengths, 196, &CONTROL_JOINTS, 196, &mut u);
@@ -114,7 +112,7 @@ mod tests {
     #[test]
     fn densities_span_sparse_to_dense() {
         // Over many draws, the controlled share of a full-length sample covers (0, 1].
-        let mut u = lcg(11);
+        let mut u = uniform(11);
         let shares: Vec<f64> = (0..400)
             .map(|_| {
                 sample_masks(ControlMode::Cross, &[196], 196, &CONTROL_JOINTS, 196, &mut u).iter().filter(|x| **x).count() as f64
