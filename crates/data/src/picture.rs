@@ -31,8 +31,8 @@ impl Canvas {
             return;
         }
         let i = (y as usize * self.w + x as usize) * 3;
-        for k in 0..3 {
-            self.px[i + k] = (self.px[i + k] as f64 * (1.0 - alpha) + c[k] as f64 * alpha).round() as u8;
+        for (dst, src) in self.px[i..i + 3].iter_mut().zip(c) {
+            *dst = (*dst as f64 * (1.0 - alpha) + src as f64 * alpha).round() as u8;
         }
     }
 
