@@ -28,13 +28,14 @@ pub struct GenerateArgs {
     /// A file of `caption#length` lines (a batch of prompts).
     #[arg(long, conflicts_with = "control")]
     prompts: Option<PathBuf>,
-    /// Joint targets: a control file (.json, see README "Control files") or a dense
+    /// Joint targets: a control file (.json, see the README's "Control") or a dense
     /// `[frames, 22, 3]` .npy with NaN for "not controlled". The model folder's Logits
     /// Regularizer steers the motion towards them and Logits Optimization (--preset) makes it
     /// hit them; report.json says how close each target came.
     #[arg(long)]
     control: Option<PathBuf>,
-    /// With --control: generate without the Logits Regularizer (text only; for comparison).
+    /// With --control: generate without the Logits Regularizer, for comparison (Logits
+    /// Optimization still runs unless --preset off).
     #[arg(long, requires = "control")]
     no_regularizer: bool,
     /// Motions per prompt.
