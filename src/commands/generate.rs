@@ -162,7 +162,7 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
                 let targets = c.targets.iter().map(|t| {
                     let position = t.position.map(f64::from);
                     let reached = joints.frames.get(t.frame).map(|f| f[t.joint]);
-                    let error_m = reached.map(|r| (0..3).map(|a| (r[a] - position[a]).powi(2)).sum::<f64>().sqrt());
+                    let error_m = reached.map(|r| maskcontrol_eval::control::distance(r, position));
                     viewer::Marker { frame: Some(t.frame), position, error_m, radius: None }
                 });
                 let spheres = c.obstacles.iter().map(|o| viewer::Marker {
@@ -251,7 +251,7 @@ fn control_report(
         .iter()
         .map(|t| {
             let reached = joints.frames[t.frame][t.joint];
-            let error = (0..3).map(|i| (reached[i] - t.position[i]).powi(2)).sum::<f64>().sqrt();
+            let error = maskcontrol_eval::control::distance(reached, t.position);
             serde_json::json!({"joint": JOINT_NAMES[t.joint], "frame": t.frame, "target": t.position, "reached": reached, "error_m": error})
         })
         .collect();

@@ -58,10 +58,6 @@ fn minimize<const D: usize>(
     let device = x.device();
     let mut last_terms = None;
     for it in 0..iterations {
-        if done.iter().all(|d| *d) {
-            progress((iterations - it) as u64);
-            break;
-        }
         let leaf = x.clone().autodiff().require_grad();
         let evaluation = objective.evaluate(decode(leaf.clone(), it));
         for (k, terms) in evaluation.terms.iter().enumerate() {
@@ -86,11 +82,11 @@ fn minimize<const D: usize>(
         }
         progress(1);
     }
-    // The terms of what is returned (the loop's last evaluation came before its update).
-    let terms = if iterations == 0 || ran.iter().any(|r| *r > 0) || last_terms.is_none() {
-        objective.evaluate(decode(x.clone(), iterations)).terms
-    } else {
-        last_terms.unwrap_or_default()
+    // The terms of what is returned: the loop's last evaluation holds them only when no
+    // update followed it.
+    let terms = match last_terms {
+        Some(terms) if ran.iter().all(|r| *r == 0) => terms,
+        _ => objective.evaluate(decode(x.clone(), iterations)).terms,
     };
     (x, StageReport { iterations: ran, terms, seconds: clock.elapsed().as_secs_f64() })
 }
