@@ -6,7 +6,7 @@ use maskcontrol_pipeline::model_dir::{pack, upgrade, ModelDir};
 
 #[derive(Subcommand)]
 pub enum Model {
-    /// Gather trained components (vq, mmm, residual) from run folders into one model folder.
+    /// Gather trained components (vq, mmm, residual, regularizer, evaluator) from run folders into one model folder.
     /// Refused, writing nothing, when a transformer was trained on another tokenizer than the
     /// one packed.
     Pack {

@@ -2,6 +2,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
+use maskcontrol_train::evaluator::{train_evaluator, EvaluatorTrainConfig};
 use maskcontrol_train::harness::RunOptions;
 use maskcontrol_train::regularizer::{train_regularizer, RegularizerTrainConfig};
 use maskcontrol_train::transformers::{train_mmm, train_residual, T2mTrainConfig};
@@ -20,6 +21,9 @@ pub enum Train {
     /// Train the Logits Regularizer (the control branch) on a frozen tokenizer and base
     /// masked transformer, e.g. configs/cpu/regularizer.toml.
     Regularizer(TrainArgs),
+    /// Train the text-motion evaluator (motion and text embeddings for FID, R-precision and
+    /// the matching score) on a dataset, e.g. configs/cpu/evaluator.toml.
+    Evaluator(TrainArgs),
 }
 
 #[derive(Args)]
@@ -57,6 +61,7 @@ pub fn run(cmd: Train, backend: Option<Backend>) -> Result<()> {
         Train::Mmm(a) => ("mmm", a),
         Train::Residual(a) => ("residual", a),
         Train::Regularizer(a) => ("regularizer", a),
+        Train::Evaluator(a) => ("evaluator", a),
     };
     let origin = a.config.display().to_string();
     let mut text = std::fs::read_to_string(&a.config).with_context(|| format!("{origin}: cannot read"))?;
@@ -97,6 +102,11 @@ pub fn run(cmd: Train, backend: Option<Backend>) -> Result<()> {
             let config = RegularizerTrainConfig::parse(&text, &origin)?;
             let options = options(backend, config.run.backend.as_deref(), &a)?;
             (config.run.clone(), train_regularizer(&text, &config, &options)?)
+        }
+        "evaluator" => {
+            let config = EvaluatorTrainConfig::parse(&text, &origin)?;
+            let options = options(backend, config.run.backend.as_deref(), &a)?;
+            (config.run.clone(), train_evaluator(&text, &config, &options)?)
         }
         _ => {
             let config = T2mTrainConfig::parse(&text, &origin)?;

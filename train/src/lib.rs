@@ -19,6 +19,7 @@
 pub mod checkpoint;
 pub mod config;
 pub mod data;
+pub mod evaluator;
 pub mod harness;
 pub mod regularizer;
 pub mod rng;

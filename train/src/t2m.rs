@@ -86,19 +86,6 @@ impl TextMotion {
         };
         for id in dataset.ids(split)? {
             let features = dataset.features(&id)?;
-            let mut whole = Vec::new();
-            let mut parts: Vec<(usize, usize, usize)> = Vec::new();
-            for caption in dataset.captions(&id)? {
-                if caption.is_whole_clip() {
-                    whole.push(index_of(&caption.text));
-                } else {
-                    // HumanML3D cuts sub-motions at int(tag * 20).
-                    let (a, b) = ((caption.start * FPS) as usize, ((caption.end * FPS) as usize).min(features.len()));
-                    if b > a {
-                        parts.push((a, b, index_of(&caption.text)));
-                    }
-                }
-            }
             let mut add = |name: String, frames: &[[f64; FEATURE_DIM]], caps: Vec<usize>| -> Result<()> {
                 let usable = lengths.whole_tokens(frames.len());
                 if !lengths.keeps_clip(frames.len()) || usable == 0 || caps.is_empty() {
@@ -117,18 +104,12 @@ impl TextMotion {
                 });
                 Ok(())
             };
-            add(id.clone(), &features.frames, whole)?;
-            for (k, (a, b, c)) in parts.into_iter().enumerate() {
-                add(format!("{id}#{k}"), &features.frames[a..b], vec![c])?;
+            for (name, range, caps) in captioned_parts(&id, features.len(), dataset.captions(&id)?, &mut index_of) {
+                add(name, &features.frames[range], caps)?;
             }
         }
         if samples.is_empty() {
-            return Err(TrainError::Config(format!(
-                "the {split} split of {} has no captioned motion of {}..={} frames",
-                dataset.root.display(),
-                lengths.min_frames,
-                lengths.max_frames
-            )));
+            return Err(no_captioned_motion(dataset, split, lengths));
         }
         let embeddings = embed_cached(encoder, &captions, cache, device)?;
         Ok(Self { samples, captions, embeddings, dim: encoder.dim(), layers: vq.num_quantizers(), frames_per_token: vq.downsampling() })
@@ -194,9 +175,44 @@ impl Batch {
     }
 }
 
+/// The error of a split without a usable captioned motion.
+pub(crate) fn no_captioned_motion(dataset: &Dataset, split: Split, lengths: LengthRule) -> TrainError {
+    TrainError::Config(format!(
+        "the {split} split of {} has no captioned motion of {}..={} frames",
+        dataset.root.display(),
+        lengths.min_frames,
+        lengths.max_frames
+    ))
+}
+
+/// A motion's captioned parts, as `(name, frames, caption indices)`: the whole motion with its
+/// untagged captions (none when it has none), then each time-tagged caption's sub-motion,
+/// named `id#k` (HumanML3D cuts them at `int(tag * 20)`). `index_of` numbers caption texts.
+pub(crate) fn captioned_parts(
+    id: &str,
+    frames: usize,
+    captions: Vec<maskcontrol_data::humanml3d::Caption>,
+    index_of: &mut dyn FnMut(&str) -> usize,
+) -> Vec<(String, std::ops::Range<usize>, Vec<usize>)> {
+    let mut whole = Vec::new();
+    let mut parts = Vec::new();
+    for caption in captions {
+        if caption.is_whole_clip() {
+            whole.push(index_of(&caption.text));
+        } else {
+            let (a, b) = ((caption.start * FPS) as usize, ((caption.end * FPS) as usize).min(frames));
+            if b > a {
+                parts.push((a..b, vec![index_of(&caption.text)]));
+            }
+        }
+    }
+    let named = parts.into_iter().enumerate().map(|(k, (range, caps))| (format!("{id}#{k}"), range, caps));
+    std::iter::once((id.to_string(), 0..frames, whole)).chain(named).collect()
+}
+
 /// Caption embeddings, from `cache` (an .npy next to a captions list) when it holds exactly
 /// these captions for this encoder, else computed and written there.
-fn embed_cached(encoder: &TextEncoder, captions: &[String], cache: Option<&Path>, device: &Device) -> Result<Vec<f32>> {
+pub(crate) fn embed_cached(encoder: &TextEncoder, captions: &[String], cache: Option<&Path>, device: &Device) -> Result<Vec<f32>> {
     let key = format!("{}\n{}", encoder.name, captions.join("\n"));
     if let Some(dir) = cache {
         let (list, values) = (dir.join("captions.txt"), dir.join("embeddings.npy"));

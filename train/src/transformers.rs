@@ -46,11 +46,11 @@ pub struct T2mData {
 }
 
 // The length rule's bounds do not depend on the tokenizer's down-sampling.
-fn min_frames() -> usize {
+pub(crate) fn min_frames() -> usize {
     LengthRule::humanml3d(1).min_frames
 }
 
-fn max_frames() -> usize {
+pub(crate) fn max_frames() -> usize {
     LengthRule::humanml3d(1).max_frames
 }
 

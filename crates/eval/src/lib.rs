@@ -4,10 +4,11 @@
 //!   (how far the pelvis travels, which wrist goes up), usable without a learned evaluator;
 //! - [`reconstruction`]: the tokenizer's metrics (MPJPE, root-aligned MPJPE, codebook usage);
 //! - [`control`]: the paper's control errors (Traj. Err., Loc. Err., Avg. Err.) and the foot
-//!   skating ratio.
-//!
-//! The text-motion metrics (FID, R-precision, diversity) come with the evaluation issue.
+//!   skating ratio;
+//! - [`text_motion`]: the text-motion metrics on evaluator embeddings (FID, R-precision,
+//!   matching score, diversity, multimodality) and the confidence interval over repeats.
 
 pub mod control;
 pub mod physical;
 pub mod reconstruction;
+pub mod text_motion;

@@ -2,32 +2,63 @@
 //! control protocols, reference §7.1-7.2, on a dataset split): each clip's own ground-truth
 //! joints are the targets, at a density and on joints the protocol draws; the same clips and
 //! seeds run with the model's control (Logits Regularizer, Logits Optimization as configured)
-//! and, as the reference row, with the base alone.
+//! and, as the reference row, with the base alone. With an evaluator network in the model
+//! folder, every row also gets the text-motion figures (FID against the same clips' ground
+//! truth, R-precision, matching score, diversity), and the ground truth itself is a row, with
+//! a negative control: the ground truth against shuffled captions.
 
 use maskcontrol_control::OptimizationConfig;
 use maskcontrol_data::humanml3d::{Dataset, Split};
 use maskcontrol_eval::control::{control_errors, foot_skating_ratio, Averaging, ControlErrors, JointTarget};
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::skeleton::CONTROL_JOINTS;
-use maskcontrol_motion::{recover_from_ric, Joints};
+use maskcontrol_motion::{recover_from_ric, Features, Joints};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::control_file::{ControlInput, Target};
 use crate::generator::{Generator, Request};
+use crate::text_motion_eval::{scores, Evaluator, TextMotionScores};
 use crate::Result;
 
-/// Which joints a case controls.
+/// Which joints a case controls (reference §7.1).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Protocol {
-    /// The pelvis.
+    /// The pelvis (the paper's "trajectory").
     Pelvis,
+    LeftFoot,
+    RightFoot,
+    Head,
+    LeftWrist,
+    RightWrist,
+    /// Pelvis and both feet, at the same frames.
+    Lower,
+    /// All six control joints, at the same frames.
+    All,
     /// One of the six control joints, drawn per clip.
     RandomJoint,
-    /// A random non-empty subset of the six control joints.
+    /// A random non-empty subset of the six control joints, drawn per clip (OmniControl's
+    /// per-sample cross; the reference draws one of the 63 per batch of 256).
     Cross,
+}
+
+impl Protocol {
+    /// The joints of the fixed protocols; `None` for those drawn per clip.
+    pub fn fixed_joints(self) -> Option<Vec<usize>> {
+        Some(match self {
+            Protocol::Pelvis => vec![0],
+            Protocol::LeftFoot => vec![10],
+            Protocol::RightFoot => vec![11],
+            Protocol::Head => vec![15],
+            Protocol::LeftWrist => vec![20],
+            Protocol::RightWrist => vec![21],
+            Protocol::Lower => vec![0, 10, 11],
+            Protocol::All => CONTROL_JOINTS.to_vec(),
+            Protocol::RandomJoint | Protocol::Cross => return None,
+        })
+    }
 }
 
 /// Controlled frames: 1, 2 or 5 frames, 25 % or all of them, cycling over the cases
@@ -49,6 +80,9 @@ pub struct Case {
     pub joints: Vec<usize>,
     #[serde(skip)]
     pub control: ControlInput,
+    /// The clip's raw features, cut to `frames`.
+    #[serde(skip)]
+    pub truth: Features,
 }
 
 /// Errors of one generated motion against its targets.
@@ -79,6 +113,8 @@ pub struct Summary {
     pub max_err_m: f64,
     pub foot_skating_ratio: f64,
     pub seconds_per_sample: f64,
+    /// With an evaluator in the model folder.
+    pub text_motion: Option<TextMotionScores>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -93,13 +129,27 @@ pub struct Report {
     /// The base alone (no regularizer, no optimisation), when asked for.
     pub base: Option<Vec<Errors>>,
     pub base_summary: Option<Summary>,
+    /// The clips' own motions (control errors 0 up to rounding), with an evaluator.
+    pub ground_truth_summary: Option<Summary>,
+    /// The clips' own motions against the captions shifted by one case (a negative control:
+    /// R-precision at chance).
+    pub shuffled_ground_truth: Option<TextMotionScores>,
 }
 
 /// `count` clips of `split` (the mirrored copies skipped, and those shorter than generation
 /// takes), in an order shuffled once and for all so that every protocol and seed sees the same
 /// clips, each with its first caption, its length cut to what generation takes, and targets
-/// drawn with `seed`.
-pub fn cases(dataset: &Dataset, split: Split, count: usize, protocol: Protocol, seed: u64, generator: &Generator) -> Result<Vec<Case>> {
+/// drawn with `seed`, clip k at `densities[k % len]` (`DENSITIES`: the protocol's mix).
+pub fn cases(
+    dataset: &Dataset,
+    split: Split,
+    count: usize,
+    protocol: Protocol,
+    densities: &[Density],
+    seed: u64,
+    generator: &Generator,
+) -> Result<Vec<Case>> {
+    assert!(!densities.is_empty(), "at least one density");
     let lengths = generator.lengths();
     let mut ids: Vec<String> = dataset.ids(split)?.into_iter().filter(|id| !id.starts_with('M')).collect();
     ids.sort();
@@ -113,15 +163,16 @@ pub fn cases(dataset: &Dataset, split: Split, count: usize, protocol: Protocol, 
         let k = out.len();
         let Some(caption) = dataset.captions(id)?.into_iter().next() else { continue };
         let truth = dataset.joints(id)?;
+        let features = dataset.features(id)?;
         let frames = (truth.len().min(lengths.max_frames) / lengths.multiple) * lengths.multiple;
         if frames < lengths.min_frames {
             continue;
         }
-        let density = DENSITIES[k % DENSITIES.len()];
-        let joints = match protocol {
-            Protocol::Pelvis => vec![0],
-            Protocol::RandomJoint => vec![CONTROL_JOINTS[rng.random_range(0..CONTROL_JOINTS.len())]],
-            Protocol::Cross => loop {
+        let density = densities[k % densities.len()];
+        let joints = match (protocol.fixed_joints(), protocol) {
+            (Some(joints), _) => joints,
+            (None, Protocol::RandomJoint) => vec![CONTROL_JOINTS[rng.random_range(0..CONTROL_JOINTS.len())]],
+            (None, _) => loop {
                 let pick: Vec<usize> = CONTROL_JOINTS.iter().copied().filter(|_| rng.random::<bool>()).collect();
                 if !pick.is_empty() {
                     break pick;
@@ -145,7 +196,8 @@ pub fn cases(dataset: &Dataset, split: Split, count: usize, protocol: Protocol, 
             .map(|(frame, joint)| Target { frame, joint, position: truth.frames[frame][joint].map(|v| v as f32) })
             .collect();
         let control = ControlInput { length: Some(frames), text: Some(caption.text.clone()), targets, ..Default::default() };
-        out.push(Case { clip: id.clone(), caption: caption.text, frames, density, joints, control });
+        let truth = Features { frames: features.frames[..frames].to_vec() };
+        out.push(Case { clip: id.clone(), caption: caption.text, frames, density, joints, control, truth });
     }
     Ok(out)
 }
@@ -169,7 +221,7 @@ pub fn errors(control: &ControlInput, joints: &Joints) -> Errors {
     }
 }
 
-fn summary(errors: &[Errors]) -> Summary {
+fn summary(errors: &[Errors], text_motion: Option<TextMotionScores>) -> Summary {
     let n = errors.len().max(1) as f64;
     let mean = |f: &dyn Fn(&Errors) -> f64| errors.iter().map(f).sum::<f64>() / n;
     Summary {
@@ -181,6 +233,20 @@ fn summary(errors: &[Errors]) -> Summary {
         max_err_m: mean(&|e| e.worst),
         foot_skating_ratio: mean(&|e| e.foot_skating_ratio),
         seconds_per_sample: mean(&|e| e.seconds),
+        text_motion,
+    }
+}
+
+/// The evaluator's embeddings of the cases' ground truth and of their captions.
+struct Reference<'a> {
+    evaluator: &'a Evaluator,
+    truth: Vec<Vec<f64>>,
+    text: Vec<Vec<f64>>,
+}
+
+impl Reference<'_> {
+    fn scores(&self, motions: &[Features]) -> TextMotionScores {
+        scores(&self.truth, &self.text, &self.evaluator.motions(motions))
     }
 }
 
@@ -195,14 +261,24 @@ pub fn run(
     config: &GenerationConfig,
     optimization: &OptimizationConfig,
     with_base: bool,
+    evaluator: Option<&Evaluator>,
     progress: &mut dyn FnMut(u64),
 ) -> Result<Report> {
     let requests: Vec<Request> =
         cases.iter().enumerate().map(|(k, c)| Request { text: c.caption.clone(), frames: c.frames, seed: seed + k as u64 }).collect();
     let controls: Vec<ControlInput> = cases.iter().map(|c| c.control.clone()).collect();
-    let mut measure = |regularize: bool, optimization: &OptimizationConfig| -> Result<Vec<Errors>> {
+    let reference = match evaluator {
+        Some(evaluator) => {
+            let captions: Vec<&str> = cases.iter().map(|c| c.caption.as_str()).collect();
+            let truth: Vec<Features> = cases.iter().map(|c| c.truth.clone()).collect();
+            Some(Reference { evaluator, truth: evaluator.motions(&truth), text: evaluator.texts(generator.embed(&captions)?) })
+        }
+        None => None,
+    };
+    let mut measure = |regularize: bool, optimization: &OptimizationConfig| -> Result<(Summary, Vec<Errors>)> {
         let motions = generator.generate_controlled(&requests, &controls, config, regularize, optimization, &mut *progress)?;
-        Ok(motions
+        let features: Vec<Features> = motions.iter().map(|m| m.features.clone()).collect();
+        let per_case: Vec<Errors> = motions
             .iter()
             .zip(&controls)
             .map(|(m, c)| {
@@ -213,16 +289,30 @@ pub fn run(
                     ..errors(c, &recover_from_ric(&m.features))
                 }
             })
-            .collect())
+            .collect();
+        Ok((summary(&per_case, reference.as_ref().map(|r| r.scores(&features))), per_case))
     };
-    let controlled = measure(true, optimization)?;
-    let base = if with_base { Some(measure(false, &OptimizationConfig::off())?) } else { None };
+    let (controlled_summary, controlled) = measure(true, optimization)?;
+    let (base_summary, base) =
+        if with_base { measure(false, &OptimizationConfig::off()).map(|(s, e)| (Some(s), Some(e)))? } else { (None, None) };
+    let (ground_truth_summary, shuffled_ground_truth) = match &reference {
+        Some(r) => {
+            let truth: Vec<Features> = cases.iter().map(|c| c.truth.clone()).collect();
+            let per_case: Vec<Errors> = cases.iter().map(|c| errors(&c.control, &recover_from_ric(&c.truth))).collect();
+            let mut shifted = r.text.clone();
+            shifted.rotate_left(1);
+            (Some(summary(&per_case, Some(r.scores(&truth)))), Some(scores(&r.truth, &shifted, &r.truth)))
+        }
+        None => (None, None),
+    };
     Ok(Report {
         protocol,
         seed,
         optimization: *optimization,
-        controlled_summary: summary(&controlled),
-        base_summary: base.as_deref().map(summary),
+        controlled_summary,
+        base_summary,
+        ground_truth_summary,
+        shuffled_ground_truth,
         cases,
         controlled,
         base,

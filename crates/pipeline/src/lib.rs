@@ -15,7 +15,9 @@
 //! - [`reconstruct`]: motion -> tokens -> motion;
 //! - [`lengths`]: the one rule for legal motion lengths;
 //! - [`home`]: where the default model and encoder are, wherever the program runs;
-//! - [`text_checks`]: physical checks that generated motion follows its text.
+//! - [`text_checks`]: physical checks that generated motion follows its text;
+//! - [`text_motion_eval`]: FID, R-precision, matching score and diversity with the folder's
+//!   evaluator network.
 //!
 //! The training crate builds on this one, never the reverse.
 
@@ -29,6 +31,7 @@ pub mod reconstruct;
 pub mod tensors;
 pub mod text;
 pub mod text_checks;
+pub mod text_motion_eval;
 pub mod weights;
 
 pub use generator::{ControlReport, Controlled, Generator, Request, Seconds};

@@ -26,6 +26,7 @@ use burn::store::ModuleSnapshot;
 use burn::tensor::Device;
 use maskcontrol_data::fsutil::{read_text, temporary_sibling, write_text_atomic};
 use maskcontrol_data::humanml3d::{read_normalizer, write_normalizer};
+use maskcontrol_evaluator::{EvaluatorConfig, TextMotionEvaluator};
 use maskcontrol_mmm::{MaskTransformer, MaskTransformerConfig, ResidualTransformer, ResidualTransformerConfig};
 use maskcontrol_motion::Normalizer;
 use maskcontrol_regularizer::{ControlBranch, LogitsRegularizerConfig};
@@ -114,6 +115,17 @@ impl Component for ControlBranch {
     }
     fn codes(config: &LogitsRegularizerConfig) -> Option<usize> {
         Some(config.base.num_codes)
+    }
+}
+
+impl Component for TextMotionEvaluator {
+    const NAME: &'static str = "evaluator";
+    type Config = EvaluatorConfig;
+    fn build(config: &EvaluatorConfig, device: &Device) -> Self {
+        config.init(device)
+    }
+    fn codes(_: &EvaluatorConfig) -> Option<usize> {
+        None
     }
 }
 
@@ -519,7 +531,7 @@ pub fn write_component<C: Component>(
 }
 
 /// Gather components from training runs into one model folder: for each of `vq`, `mmm`,
-/// `residual`, the last run in `runs` that trained it (or, failing that, the last that holds it:
+/// `residual`, `regularizer`, `evaluator`, the last run in `runs` that trained it (or, failing that, the last that holds it:
 /// runs copy the tokenizer in). The training run's config and the last lines of its metrics
 /// log go along (`training/<component>.toml`, `training/<component>.jsonl`), so the folder
 /// documents how it was made. A set whose transformers were trained on another tokenizer than
@@ -528,7 +540,7 @@ pub fn pack(runs: &[PathBuf], out: &Path) -> Result<Vec<String>> {
     build_in_place_of(out, "partial", |staging| {
         let mut packed = Vec::new();
         std::fs::create_dir_all(staging.join("training")).map_err(|e| model_error(staging, format!("cannot create: {e}")))?;
-        for component in [RvqVae::NAME, MaskTransformer::NAME, ResidualTransformer::NAME, ControlBranch::NAME] {
+        for component in [RvqVae::NAME, MaskTransformer::NAME, ResidualTransformer::NAME, ControlBranch::NAME, TextMotionEvaluator::NAME] {
             let holders: Vec<(&PathBuf, ModelDir)> =
                 runs.iter().filter_map(|r| ModelDir::open(r).ok().map(|d| (r, d))).filter(|(_, d)| d.has(component)).collect();
             let trainer = holders.iter().rev().find(|(_, d)| d.trained_here(component));
@@ -542,6 +554,8 @@ pub fn pack(runs: &[PathBuf], out: &Path) -> Result<Vec<String>> {
             write_manifest(staging, &manifest)?;
             if trainer.is_some() {
                 write_training_record(run, staging, component)?;
+            } else {
+                carry_training_records(run, staging, component)?;
             }
             packed.push(component.to_string());
         }
@@ -598,6 +612,19 @@ fn write_training_record(run: &Path, staging: &Path, name: &str) -> Result<()> {
         Some(base) if base.join("train.toml").is_file() => write_record(&base, staging, &format!("{name}.base")),
         _ => Ok(()),
     }
+}
+
+/// A packed model folder's records of how `component` was trained (`training/<component>.*`),
+/// carried along when the component is packed from it again.
+fn carry_training_records(folder: &Path, staging: &Path, component: &str) -> Result<()> {
+    let Ok(entries) = std::fs::read_dir(folder.join("training")) else { return Ok(()) };
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if name.starts_with(&format!("{component}.")) {
+            copy_file(&entry.path(), &staging.join("training").join(&name))?;
+        }
+    }
+    Ok(())
 }
 
 fn write_record(run: &Path, staging: &Path, name: &str) -> Result<()> {

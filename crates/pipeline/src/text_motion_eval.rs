@@ -1,0 +1,165 @@
+//! The text-motion metrics of a set of motions (FID against ground truth, R-precision, the
+//! matching score, diversity; reference §7.3), computed with the model folder's evaluator
+//! network (`maskcontrol_evaluator`, trained by `train evaluator`).
+
+use std::path::Path;
+
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use maskcontrol_eval::text_motion::{diversity, fid, matching_score, r_precision};
+use maskcontrol_evaluator::{TextMotionEvaluator, MOTION_FEATURES};
+use maskcontrol_motion::{Features, Normalizer};
+use serde::Serialize;
+
+use crate::model_dir::{Component, ModelDir};
+use crate::Result;
+
+/// Motions per evaluator pass.
+const CHUNK: usize = 32;
+/// Seed of diversity's random pairs (the reference's evaluation seed).
+pub const DIVERSITY_SEED: u64 = 10107;
+
+/// The evaluator's input: normalised features without the 4 foot contacts at the end.
+pub fn evaluator_input(normalized: &Features) -> Vec<f32> {
+    normalized.frames.iter().flat_map(|f| f[..MOTION_FEATURES].iter().map(|v| *v as f32)).collect()
+}
+
+/// The rows of a `[n, d]` tensor.
+pub fn rows(t: Tensor<2>) -> Vec<Vec<f64>> {
+    let [_, d] = t.dims();
+    let flat = t.into_data().convert::<f32>().try_to_vec::<f32>().expect("floats");
+    flat.chunks(d).map(|r| r.iter().map(|v| f64::from(*v)).collect()).collect()
+}
+
+/// Embeddings of motions given as evaluator inputs (`[frames][MOTION_FEATURES]` flattened, at
+/// least 4 frames each), in zero-padded batches.
+pub fn embed_inputs(model: &TextMotionEvaluator, inputs: &[Vec<f32>], device: &Device) -> Vec<Vec<f64>> {
+    let mut out = Vec::with_capacity(inputs.len());
+    for chunk in inputs.chunks(CHUNK) {
+        let lengths: Vec<usize> = chunk.iter().map(|m| m.len() / MOTION_FEATURES).collect();
+        let frames = lengths.iter().copied().max().unwrap_or(0);
+        let mut flat = vec![0.0; chunk.len() * frames * MOTION_FEATURES];
+        for (k, m) in chunk.iter().enumerate() {
+            flat[k * frames * MOTION_FEATURES..][..m.len()].copy_from_slice(m);
+        }
+        let x = Tensor::<3>::from_data(TensorData::new(flat, [chunk.len(), frames, MOTION_FEATURES]), device);
+        out.extend(rows(model.embed_motion(x, &lengths)));
+    }
+    out
+}
+
+/// A model folder's evaluator with the normalisation it was trained on.
+pub struct Evaluator {
+    model: TextMotionEvaluator,
+    normalizer: Normalizer,
+    device: Device,
+}
+
+impl Evaluator {
+    /// The folder's evaluator, or `None` when it has none.
+    pub fn load(model: &Path, device: &Device) -> Result<Option<Self>> {
+        let dir = ModelDir::open(model)?;
+        if !dir.has(TextMotionEvaluator::NAME) {
+            return Ok(None);
+        }
+        Ok(Some(Self { model: dir.load::<TextMotionEvaluator>(device)?.valid(), normalizer: dir.normalizer()?, device: device.clone() }))
+    }
+
+    /// One embedding per motion (raw features, at least 4 frames).
+    pub fn motions(&self, motions: &[Features]) -> Vec<Vec<f64>> {
+        let inputs: Vec<Vec<f32>> = motions.iter().map(|m| evaluator_input(&self.normalizer.normalize(m))).collect();
+        embed_inputs(&self.model, &inputs, &self.device)
+    }
+
+    /// One embedding per sentence embedding (`[n, text_dim]`).
+    pub fn texts(&self, sentences: Tensor<2>) -> Vec<Vec<f64>> {
+        rows(self.model.embed_text(sentences.to_device(&self.device)))
+    }
+}
+
+/// The text-motion figures of one set of motions.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct TextMotionScores {
+    /// Against the ground-truth motions of the same cases.
+    pub fid: f64,
+    /// `None` with fewer than 32 motions (R-precision and the matching score use full batches).
+    pub r_precision_top1: Option<f64>,
+    pub r_precision_top2: Option<f64>,
+    pub r_precision_top3: Option<f64>,
+    pub matching_score: Option<f64>,
+    pub diversity: f64,
+}
+
+/// Figures of `motion` embeddings against their captions' `text` embeddings (same order),
+/// FID against the ground truth's `truth` embeddings. R-precision and the matching score use
+/// full batches of 32 only (`None` with fewer than 32 cases); FID needs at least 2 (else 0).
+pub fn scores(truth: &[Vec<f64>], text: &[Vec<f64>], motion: &[Vec<f64>]) -> TextMotionScores {
+    let r = r_precision(text, motion);
+    TextMotionScores {
+        // FID is never negative; a set against itself comes out at -1e-15 or so from rounding.
+        fid: if truth.len() >= 2 && motion.len() >= 2 { fid(truth, motion).max(0.0) } else { 0.0 },
+        r_precision_top1: r.map(|r| r[0]),
+        r_precision_top2: r.map(|r| r[1]),
+        r_precision_top3: r.map(|r| r[2]),
+        matching_score: matching_score(text, motion),
+        diversity: diversity(motion, DIVERSITY_SEED),
+    }
+}
+
+/// The ground truth of a dataset split as the evaluator sees it, beside two negative controls
+/// that must score clearly lower.
+#[derive(Clone, Debug, Serialize)]
+pub struct GroundTruthReport {
+    pub split: String,
+    pub motions: usize,
+    /// Each clip against its own caption; FID of the set against itself.
+    pub ground_truth: TextMotionScores,
+    /// Each clip against the next clip's caption: R-precision at chance (3/32 for top-3).
+    pub shuffled_captions: TextMotionScores,
+    /// Every clip replaced by the split's mean pose held for its length.
+    pub mean_motion: TextMotionScores,
+}
+
+/// Every clip of `split` with at least the generator's shortest length (cut to its longest),
+/// with its first caption, in an order shuffled with the reference's evaluation seed so that
+/// each batch of 32 mixes labels.
+pub fn ground_truth(
+    dataset: &maskcontrol_data::humanml3d::Dataset,
+    split: maskcontrol_data::humanml3d::Split,
+    evaluator: &Evaluator,
+    generator: &crate::Generator,
+) -> Result<GroundTruthReport> {
+    use rand::SeedableRng;
+    let lengths = generator.lengths();
+    let mut ids = dataset.ids(split)?;
+    rand::seq::SliceRandom::shuffle(ids.as_mut_slice(), &mut rand_chacha::ChaCha8Rng::seed_from_u64(DIVERSITY_SEED));
+    let (mut motions, mut captions) = (Vec::new(), Vec::new());
+    for id in &ids {
+        let Some(caption) = dataset.captions(id)?.into_iter().find(|c| c.is_whole_clip()) else { continue };
+        let mut features = dataset.features(id)?;
+        if features.len() < lengths.min_frames {
+            continue;
+        }
+        features.frames.truncate(lengths.max_frames);
+        motions.push(features);
+        captions.push(caption.text);
+    }
+    let refs: Vec<&str> = captions.iter().map(String::as_str).collect();
+    let text = evaluator.texts(generator.embed(&refs)?);
+    let truth = evaluator.motions(&motions);
+    let mut shifted = text.clone();
+    shifted.rotate_left(1);
+    let frames: usize = motions.iter().map(Features::len).sum();
+    let mut mean = [0.0; maskcontrol_motion::FEATURE_DIM];
+    for frame in motions.iter().flat_map(|m| &m.frames) {
+        mean.iter_mut().zip(frame).for_each(|(m, v)| *m += v / frames as f64);
+    }
+    let still: Vec<Features> = motions.iter().map(|m| Features { frames: vec![mean; m.len()] }).collect();
+    Ok(GroundTruthReport {
+        split: split.to_string(),
+        motions: motions.len(),
+        ground_truth: scores(&truth, &text, &truth),
+        shuffled_captions: scores(&truth, &shifted, &truth),
+        mean_motion: scores(&truth, &text, &evaluator.motions(&still)),
+    })
+}

@@ -1,0 +1,93 @@
+//! The text-motion evaluator: `train evaluator` on a tiny config and real clips, and the
+//! committed evaluator (`models/cpu`) on the real test split's ground truth, beside the negative
+//! controls that must score clearly lower.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::*;
+
+fn text_encoder() -> PathBuf {
+    let dir = repo().join(maskcontrol_pipeline::text::DEFAULT_DIR);
+    assert!(dir.join("model.safetensors").is_file(), "run scripts/setup-text-encoder.sh");
+    dir
+}
+
+fn config(root: &Path, dataset: &Path, out: &Path, temperature: f64) -> PathBuf {
+    let path = root.join("evaluator.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "[model]\npreset = \"tiny\"\ntext_dim = 384\n[data]\ndataset = \"{}\"\ntext_encoder = \"{}\"\nbatch_size = 8\nmin_frames = 16\n[loss]\ntemperature = {temperature}\n[optim]\nlr = 3e-3\nwarmup_iters = 2\n[run]\niterations = 30\nseed = 5\nout = \"{}\"\nlog_every = 1\nvalidate_every = 30\ncheckpoint_every = 1000\n",
+            path_str(dataset),
+            path_str(&text_encoder()),
+            path_str(out)
+        ),
+    )
+    .unwrap();
+    path
+}
+
+#[test]
+fn the_evaluator_trains_into_a_model_folder() {
+    let root = tempfile::tempdir().unwrap();
+    let dataset = prepare_clips(root.path(), &TRAINING_CLIPS);
+    let out = root.path().join("run");
+    let bad = config(root.path(), &dataset, &out, 0.0);
+    assert_clean_failure(&maskcontrol(&["train", "evaluator", "--config", path_str(&bad), "--quiet"]), "temperature");
+    let good = config(root.path(), &dataset, &out, 0.1);
+    let o = maskcontrol(&["train", "evaluator", "--config", path_str(&good), "--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert!(manifest["components"]["evaluator"].is_object(), "{manifest}");
+    let losses: Vec<f64> = std::fs::read_to_string(out.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()?["loss"].as_f64())
+        .collect();
+    let (first, last) = (losses[..5].iter().sum::<f64>() / 5.0, losses[losses.len() - 5..].iter().sum::<f64>() / 5.0);
+    assert!(last < first * 0.8, "contrastive loss {first:.3} -> {last:.3}");
+}
+
+#[test]
+fn committed_evaluator_on_the_test_split_ground_truth() {
+    let root = tempfile::tempdir().unwrap();
+    let data = root.path().join("bandai-namco-hml");
+    let o =
+        maskcontrol(&["prepare", "bvh", "--input", path_str(&bandai()), "--preset", "bandai-namco", "--mirror", "--out", path_str(&data)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let model = repo().join("models/cpu");
+    let (encoder, json) = (text_encoder(), root.path().join("report.json"));
+    // `maskcontrol eval <what> --model models/cpu --data <data> ... --json <file>`, read back.
+    let eval = |what: &str, more: &[&str]| -> serde_json::Value {
+        let mut args = vec!["eval", what, "--model", path_str(&model), "--data", path_str(&data)];
+        args.extend(["--text-encoder", path_str(&encoder), "--json", path_str(&json)]);
+        args.extend(more);
+        let o = maskcontrol(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap()
+    };
+    let r = eval("text-motion", &["--split", "test"]);
+    let get = |row: &str, key: &str| r[row][key].as_f64().unwrap_or_else(|| panic!("{row}.{key} in {r}"));
+    assert!(r["motions"].as_u64().unwrap() >= 640, "{r}");
+    // Chance in batches of 32 is 3/32 = 0.094 for top-3.
+    assert!(get("ground_truth", "r_precision_top3") > 0.8, "{r}");
+    assert!(get("ground_truth", "fid").abs() < 1e-6, "{r}");
+    assert!(get("shuffled_captions", "r_precision_top3") < 0.2, "{r}");
+    // The mean pose held for each clip's length: only the length tells the clips apart.
+    assert!(get("mean_motion", "r_precision_top3") < 0.3, "{r}");
+    assert!(get("mean_motion", "fid") > 0.5, "{r}");
+    assert!(get("ground_truth", "matching_score") < get("shuffled_captions", "matching_score"), "{r}");
+
+    // The physical text checks on the same data: prompts no training caption contains, the
+    // real clips pass the marks taken from the train split, and the model beats both negative
+    // controls clearly (measured: 57 % against 3 % and 20 %; ground truth 92 %).
+    let r = eval("text-checks", &["--seeds", "3"]);
+    let rows = r["rows"].as_array().unwrap();
+    let rate = |name: &str| rows.iter().find(|row| row["name"] == name).unwrap()["pass_rate"].as_f64().unwrap();
+    assert!(rows[0]["results"].as_array().unwrap().iter().all(|p| p["in_training_captions"] == false), "{r}");
+    assert!(r["ground_truth_pass_rate"].as_f64().unwrap() >= 0.8, "{r}");
+    let (model_rate, shuffled, no_text) = (rate("model"), rate("shuffled prompts"), rate("no text (guidance scale 0)"));
+    assert!(model_rate >= 0.4 && model_rate >= shuffled.max(no_text) + 0.2, "model {model_rate}, shuffled {shuffled}, no text {no_text}");
+}
