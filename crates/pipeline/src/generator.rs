@@ -70,6 +70,17 @@ pub struct Seconds {
 /// Requests per forward pass: they do not influence each other, this only bounds memory.
 const CHUNK: usize = 32;
 
+/// The models a [`Generator`] runs.
+pub struct Parts {
+    pub vq: RvqVae,
+    pub mmm: MaskTransformer,
+    pub residual: Option<ResidualTransformer>,
+    /// The regularizer's branch and the joints its control signal carries.
+    pub regularizer: Option<(ControlBranch, Vec<usize>)>,
+    pub normalizer: maskcontrol_motion::Normalizer,
+    pub encoder: TextEncoder,
+}
+
 /// Everything generation needs, loaded once.
 pub struct Generator {
     mmm: MaskTransformer,
@@ -101,27 +112,44 @@ impl Generator {
                 )));
             }
         }
-        let residual = if dir.has("residual") { Some(dir.load::<ResidualTransformer>(device)?.valid()) } else { None };
-        let vq = dir.load::<RvqVae>(device)?.valid();
-        let lengths = LengthRule::humanml3d(vq.downsampling());
-        let mmm = dir.load::<MaskTransformer>(device)?.valid();
+        let residual = if dir.has("residual") { Some(dir.load::<ResidualTransformer>(device)?) } else { None };
+        let vq = dir.load::<RvqVae>(device)?;
+        let mmm = dir.load::<MaskTransformer>(device)?;
         let regularizer = match dir.has(ControlBranch::NAME) {
             true => {
                 let config = dir.config::<ControlBranch>()?;
-                let branch = dir.load_as::<ControlBranch>(&config, device)?.valid();
-                Some((LogitsRegularizer::new(mmm.clone(), branch), config.joints))
+                Some((dir.load_as::<ControlBranch>(&config, device)?, config.joints))
             }
             false => None,
         };
-        Ok(Self {
-            mmm,
-            residual,
+        Ok(Self::from_parts(Parts { vq, mmm, residual, regularizer, normalizer: dir.normalizer()?, encoder }, device))
+    }
+
+    /// A generator from models in memory (random weights for benchmarks, or trained ones), in
+    /// inference mode.
+    pub fn from_parts(parts: Parts, device: &Device) -> Self {
+        let Parts { vq, mmm, residual, regularizer, normalizer, encoder } = parts;
+        let (vq, mmm) = (vq.valid(), mmm.valid());
+        let regularizer = regularizer.map(|(branch, joints)| (LogitsRegularizer::new(mmm.clone(), branch.valid()), joints));
+        Self {
+            lengths: LengthRule::humanml3d(vq.downsampling()),
+            residual: residual.map(|r| r.valid()),
             regularizer,
-            decode: DifferentiableExpectation::new(vq, &dir.normalizer()?, device),
+            decode: DifferentiableExpectation::new(vq, &normalizer, device),
+            mmm,
             encoder,
-            lengths,
             device: device.clone(),
-        })
+        }
+    }
+
+    /// The Logits Regularizer bound to `targets` (`None` without one), as the unmasking loop
+    /// runs it.
+    pub fn regularized<'a>(&'a self, targets: &'a ControlTargets) -> Option<Regularized<'a>> {
+        self.regularizer.as_ref().map(|(model, joints)| Regularized { model, des: &self.decode, targets, joints, temperature: 1.0 })
+    }
+
+    pub fn residual(&self) -> Option<&ResidualTransformer> {
+        self.residual.as_ref()
     }
 
     /// The joints the folder's Logits Regularizer controls; `None` without one.
@@ -168,11 +196,8 @@ impl Generator {
                 progress: &mut *progress,
                 reports: vec![],
             };
-            let latent = match regularizer {
-                Some((model, joints)) => {
-                    let regularized = Regularized { model, des: &self.decode, targets: &objective.targets, joints, temperature: 1.0 };
-                    self.chunk_latent(&regularized, &mut hook, chunk, config)?
-                }
+            let latent = match self.regularized(&objective.targets).filter(|_| regularize) {
+                Some(regularized) => self.chunk_latent(&regularized, &mut hook, chunk, config)?,
                 None => self.chunk_latent(&self.mmm, &mut hook, chunk, config)?,
             };
             let steps = std::mem::take(&mut hook.reports);
@@ -208,7 +233,7 @@ impl Generator {
     }
 
     /// Control targets `[b, frames, 22, 3]` on the canvas.
-    fn targets(&self, controls: &[ControlInput], frames: usize) -> ControlTargets {
+    pub(crate) fn targets(&self, controls: &[ControlInput], frames: usize) -> ControlTargets {
         let (mut positions, mut mask) = (Vec::new(), Vec::new());
         for c in controls {
             let (p, m) = c.dense(frames);

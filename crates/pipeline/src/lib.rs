@@ -6,6 +6,7 @@
 //! - [`weights`]: safetensors save/load with shape checks, atomic writes;
 //! - [`text`]: the frozen sentence encoder (all-MiniLM-L6-v2 or CLIP's text transformer) from a
 //!   Hugging Face folder;
+//! - [`bench`]: timings of generation and its parts at a model size, with random weights;
 //! - [`control_eval`]: control error against real motions' joints, with and without the
 //!   Logits Regularizer;
 //! - [`control_file`]: control inputs (a versioned JSON file or a dense `.npy`), with errors
@@ -21,6 +22,7 @@
 //!
 //! The training crate builds on this one, never the reverse.
 
+pub mod bench;
 pub mod control_eval;
 pub mod control_file;
 pub mod generator;
@@ -34,7 +36,7 @@ pub mod text_checks;
 pub mod text_motion_eval;
 pub mod weights;
 
-pub use generator::{ControlReport, Controlled, Generator, Request, Seconds};
+pub use generator::{ControlReport, Controlled, Generator, Parts, Request, Seconds};
 pub use lengths::LengthRule;
 pub use model_dir::{Component, ModelDir};
 
