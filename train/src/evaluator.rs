@@ -13,7 +13,7 @@ use maskcontrol_evaluator::{contrastive_loss, EvaluatorConfig, TextMotionEvaluat
 use maskcontrol_motion::{Features, Normalizer};
 use maskcontrol_pipeline::model_dir::{set_text_encoder, write_component};
 use maskcontrol_pipeline::text::TextEncoder;
-use maskcontrol_pipeline::text_motion_eval::{embed_inputs, evaluator_input, rows};
+use maskcontrol_pipeline::text_motion_eval::{embed_inputs, evaluator_input, rows, EVALUATION_SEED};
 use maskcontrol_pipeline::LengthRule;
 use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
@@ -187,7 +187,7 @@ impl CaptionedMotions {
     /// batches of 32 in this order mix labels.
     pub fn fixed_order(&self) -> Vec<usize> {
         let mut order: Vec<usize> = (0..self.len()).collect();
-        order.shuffle(&mut ChaCha8Rng::seed_from_u64(10107));
+        order.shuffle(&mut ChaCha8Rng::seed_from_u64(EVALUATION_SEED));
         order
     }
 }

@@ -19,7 +19,7 @@ use serde::Serialize;
 
 use crate::control_file::{ControlInput, Target};
 use crate::generator::{Generator, Request};
-use crate::text_motion_eval::{scores, Evaluator, TextMotionScores};
+use crate::text_motion_eval::{scores, shuffled_captions, Evaluator, TextMotionScores};
 use crate::Result;
 
 /// Which joints a case controls (reference §7.1).
@@ -297,11 +297,9 @@ pub fn run(
         if with_base { measure(false, &OptimizationConfig::off()).map(|(s, e)| (Some(s), Some(e)))? } else { (None, None) };
     let (ground_truth_summary, shuffled_ground_truth) = match &reference {
         Some(r) => {
-            let truth: Vec<Features> = cases.iter().map(|c| c.truth.clone()).collect();
+            // The ground truth's embeddings are the reference's own: no second evaluator pass.
             let per_case: Vec<Errors> = cases.iter().map(|c| errors(&c.control, &recover_from_ric(&c.truth))).collect();
-            let mut shifted = r.text.clone();
-            shifted.rotate_left(1);
-            (Some(summary(&per_case, Some(r.scores(&truth)))), Some(scores(&r.truth, &shifted, &r.truth)))
+            (Some(summary(&per_case, Some(scores(&r.truth, &r.text, &r.truth)))), Some(shuffled_captions(&r.truth, &r.text)))
         }
         None => (None, None),
     };

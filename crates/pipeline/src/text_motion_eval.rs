@@ -16,8 +16,9 @@ use crate::Result;
 
 /// Motions per evaluator pass.
 const CHUNK: usize = 32;
-/// Seed of diversity's random pairs (the reference's evaluation seed).
-pub const DIVERSITY_SEED: u64 = 10107;
+/// The reference's evaluation seed: diversity's random pairs and the fixed shuffle that mixes
+/// labels within each batch of 32.
+pub const EVALUATION_SEED: u64 = 10107;
 
 /// The evaluator's input: normalised features without the 4 foot contacts at the end.
 pub fn evaluator_input(normalized: &Features) -> Vec<f32> {
@@ -102,8 +103,16 @@ pub fn scores(truth: &[Vec<f64>], text: &[Vec<f64>], motion: &[Vec<f64>]) -> Tex
         r_precision_top2: r.map(|r| r[1]),
         r_precision_top3: r.map(|r| r[2]),
         matching_score: matching_score(text, motion),
-        diversity: diversity(motion, DIVERSITY_SEED),
+        diversity: diversity(motion, EVALUATION_SEED),
     }
+}
+
+/// The negative control of the ground truth: each motion against the next motion's caption
+/// (R-precision at chance; FID 0 since the motions are the ground truth themselves).
+pub fn shuffled_captions(truth: &[Vec<f64>], text: &[Vec<f64>]) -> TextMotionScores {
+    let mut shifted = text.to_vec();
+    shifted.rotate_left(1);
+    scores(truth, &shifted, truth)
 }
 
 /// The ground truth of a dataset split as the evaluator sees it, beside two negative controls
@@ -132,7 +141,7 @@ pub fn ground_truth(
     use rand::SeedableRng;
     let lengths = generator.lengths();
     let mut ids = dataset.ids(split)?;
-    rand::seq::SliceRandom::shuffle(ids.as_mut_slice(), &mut rand_chacha::ChaCha8Rng::seed_from_u64(DIVERSITY_SEED));
+    rand::seq::SliceRandom::shuffle(ids.as_mut_slice(), &mut rand_chacha::ChaCha8Rng::seed_from_u64(EVALUATION_SEED));
     let (mut motions, mut captions) = (Vec::new(), Vec::new());
     for id in &ids {
         let Some(caption) = dataset.captions(id)?.into_iter().find(|c| c.is_whole_clip()) else { continue };
@@ -147,8 +156,6 @@ pub fn ground_truth(
     let refs: Vec<&str> = captions.iter().map(String::as_str).collect();
     let text = evaluator.texts(generator.embed(&refs)?);
     let truth = evaluator.motions(&motions);
-    let mut shifted = text.clone();
-    shifted.rotate_left(1);
     let frames: usize = motions.iter().map(Features::len).sum();
     let mut mean = [0.0; maskcontrol_motion::FEATURE_DIM];
     for frame in motions.iter().flat_map(|m| &m.frames) {
@@ -159,7 +166,7 @@ pub fn ground_truth(
         split: split.to_string(),
         motions: motions.len(),
         ground_truth: scores(&truth, &text, &truth),
-        shuffled_captions: scores(&truth, &shifted, &truth),
+        shuffled_captions: shuffled_captions(&truth, &text),
         mean_motion: scores(&truth, &text, &evaluator.motions(&still)),
     })
 }
