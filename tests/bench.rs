@@ -32,4 +32,9 @@ fn bench_times_every_part_and_run() {
     // fast = base work + 100 optimisation iterations: slower than the base.
     assert!(r["presets"]["fast"]["seconds"].as_f64() > r["presets"]["base"]["seconds"].as_f64(), "{r}");
     assert_clean_failure(&maskcontrol(&["bench", "--sizes", "tiny", "--presets", "turbo"]), "turbo");
+    // The parts alone, as the side-by-side harness asks for them.
+    let o = maskcontrol(&["bench", "--sizes", "tiny", "--runs", "1", "--presets", "none", "--json", path_str(&json)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(r["presets"].as_object().map(|p| p.len()), Some(0), "{r}");
 }

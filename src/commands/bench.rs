@@ -27,9 +27,14 @@ pub struct BenchArgs {
     /// Requests generated together (the official figures are at batch 1).
     #[arg(long, default_value_t = 1)]
     batch: usize,
-    /// End-to-end runs to time, comma-separated: base, regularizer, fast, medium, accurate.
-    #[arg(long, default_value = "base,regularizer,fast,medium,accurate", value_delimiter = ',')]
+    /// End-to-end runs to time, comma-separated: base, regularizer and any preset (fast,
+    /// balanced, medium, accurate, paper-fast, paper-medium, paper-accurate); `none` for the parts only.
+    #[arg(long, default_value = "base,regularizer,fast,balanced,paper-fast,paper-medium,paper-accurate", value_delimiter = ',')]
     presets: Vec<String>,
+    /// Run the presets without the Logits Regularizer (as with a model folder that has none,
+    /// like `models/cpu`); the `regularizer` run keeps it.
+    #[arg(long)]
+    no_regularizer: bool,
     /// Timed runs of each measurement (after one untimed warm-up); the median is reported.
     #[arg(long, default_value_t = 3)]
     runs: usize,
@@ -45,12 +50,17 @@ pub struct BenchArgs {
 fn runs(names: &[String]) -> Result<Vec<Run>> {
     names
         .iter()
+        .filter(|n| !matches!(n.trim(), "" | "none"))
         .map(|n| match n.trim() {
             "base" => Ok(Run::Base),
             "regularizer" => Ok(Run::Regularizer),
             other => Preset::from_name(other)
                 .map(Run::Preset)
-                .ok_or_else(|| anyhow::anyhow!("--presets: unknown run '{other}' (base, regularizer, fast, medium, accurate)")),
+                .ok_or_else(|| {
+                    anyhow::anyhow!(
+                        "--presets: unknown run '{other}' (base, regularizer, fast, balanced, medium, accurate, paper-fast, paper-medium, paper-accurate, none)"
+                    )
+                }),
         })
         .collect()
 }
@@ -76,7 +86,9 @@ pub fn run(a: BenchArgs, backend: Option<Backend>) -> Result<()> {
     let generator = bench::random_generator(sizes, encoder, &device);
     let spinner = indicatif::ProgressBar::new_spinner();
     spinner.enable_steady_tick(std::time::Duration::from_millis(200));
-    let report = bench::bench(&generator, sizes, a.batch, a.runs, &ends, &mut |what| spinner.set_message(format!("timing {what}")))?;
+    let report = bench::bench(&generator, sizes, a.batch, a.runs, &ends, !a.no_regularizer, &mut |what| {
+        spinner.set_message(format!("timing {what}"))
+    })?;
     spinner.finish_and_clear();
     let peak = peak_memory_mb();
     println!("{:?} sizes, random weights, batch {}, {} timed runs each (median, min - max)", sizes, a.batch, a.runs);
@@ -87,7 +99,8 @@ pub fn run(a: BenchArgs, backend: Option<Backend>) -> Result<()> {
     for (name, t) in &report.parts {
         line(name, t, 1000.0, "ms");
     }
-    println!("end to end (196 frames, pelvis and left wrist at every frame):");
+    let with = if report.regularized_presets { "with" } else { "without" };
+    println!("end to end (196 frames, pelvis and left wrist at every frame; presets {with} the regularizer):");
     for (name, t) in &report.presets {
         line(name, t, 1.0, "s");
     }
@@ -108,7 +121,7 @@ pub fn run(a: BenchArgs, backend: Option<Backend>) -> Result<()> {
             .map(|(n, t)| (n.clone(), serde_json::json!({ "seconds": t.median, "min": t.min, "max": t.max, "runs": t.runs })))
             .collect();
         let json = serde_json::json!({
-            "sizes": report.sizes, "batch": report.batch, "weights": "random",
+            "sizes": report.sizes, "batch": report.batch, "weights": "random", "regularized_presets": report.regularized_presets,
             "threads": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
             "parts": parts, "presets": presets, "peak_memory_mb": peak,
         });

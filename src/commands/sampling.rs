@@ -78,14 +78,38 @@ impl SamplerArgs {
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum PresetArg {
-    /// 100 iterations on the final latent.
+    /// 20 iterations on the final latent at lr 0.5: about what paper-fast reaches, with a fifth of its passes.
     Fast,
-    /// 600 iterations on the final latent.
+    /// 250 iterations on the final latent at lr 0.1: accurate-level precision on targets near what the text
+    /// gives, in a sixth of accurate's passes; requests far from it (a circle) need accurate.
+    Balanced,
+    /// 600 iterations on the final latent (= paper-medium).
     Medium,
-    /// 100 iterations after each unmasking step, then 600 on the final latent.
+    /// 100 iterations after each unmasking step, then 600 on the final latent (= paper-accurate).
     Accurate,
+    /// The paper's fast: 100 iterations on the final latent.
+    PaperFast,
+    /// The paper's medium: 600 iterations on the final latent.
+    PaperMedium,
+    /// The paper's accurate: 100 iterations after each unmasking step, then 600 on the final latent.
+    PaperAccurate,
     /// No Logits Optimization (the regularizer alone, or the base).
     Off,
+}
+
+impl PresetArg {
+    pub fn preset(self) -> Option<Preset> {
+        match self {
+            PresetArg::Fast => Some(Preset::Fast),
+            PresetArg::Balanced => Some(Preset::Balanced),
+            PresetArg::Medium => Some(Preset::Medium),
+            PresetArg::Accurate => Some(Preset::Accurate),
+            PresetArg::PaperFast => Some(Preset::PaperFast),
+            PresetArg::PaperMedium => Some(Preset::PaperMedium),
+            PresetArg::PaperAccurate => Some(Preset::PaperAccurate),
+            PresetArg::Off => None,
+        }
+    }
 }
 
 #[derive(Args, Clone, Debug)]
@@ -99,9 +123,13 @@ pub struct OptimizationArgs {
     /// Iterations on the final latent [default: the preset's].
     #[arg(long)]
     pub final_iters: Option<usize>,
-    /// AdamW learning rate of both stages.
-    #[arg(long, default_value_t = 0.06)]
-    pub lr: f64,
+    /// AdamW learning rate of both stages [default: the preset's; the paper's is 0.06].
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// Let the rate fall geometrically over each stage to this value [default: the preset's;
+    /// the paper keeps the rate constant].
+    #[arg(long)]
+    pub lr_final: Option<f64>,
     /// A motion stops optimising once every target is within this many metres and its
     /// obstacle and floor terms are zero (0: always run every iteration, as the reference).
     #[arg(long, default_value_t = 0.001)]
@@ -110,33 +138,25 @@ pub struct OptimizationArgs {
 
 impl OptimizationArgs {
     pub fn config(&self) -> Result<OptimizationConfig> {
-        if !(self.lr.is_finite() && self.lr > 0.0) {
-            bail!("--lr must be a positive number");
+        let positive = |v: Option<f64>| v.is_none_or(|x| x.is_finite() && x > 0.0);
+        if !positive(self.lr) || !positive(self.lr_final) {
+            bail!("--lr and --lr-final must be positive numbers");
         }
         if !(self.tolerance.is_finite() && self.tolerance >= 0.0) {
             bail!("--tolerance must be a number of metres >= 0");
         }
-        let mut c = match self.preset {
-            PresetArg::Fast => OptimizationConfig::preset(Preset::Fast),
-            PresetArg::Medium => OptimizationConfig::preset(Preset::Medium),
-            PresetArg::Accurate => OptimizationConfig::preset(Preset::Accurate),
-            PresetArg::Off => OptimizationConfig::off(),
-        };
+        let mut c = self.preset.preset().map_or_else(OptimizationConfig::off, OptimizationConfig::preset);
         c.step_iters = self.step_iters.unwrap_or(c.step_iters);
         c.final_iters = self.final_iters.unwrap_or(c.final_iters);
-        c.adam.lr = self.lr;
+        c.adam.lr = self.lr.unwrap_or(c.adam.lr);
+        c.adam.lr_final = self.lr_final.or(c.adam.lr_final);
 
         c.tolerance = (self.tolerance > 0.0).then_some(self.tolerance);
         Ok(c)
     }
 
     pub fn name(&self) -> &'static str {
-        match self.preset {
-            PresetArg::Fast => "fast",
-            PresetArg::Medium => "medium",
-            PresetArg::Accurate => "accurate",
-            PresetArg::Off => "off",
-        }
+        self.preset.preset().map_or("off", Preset::name)
     }
 }
 

@@ -23,4 +23,4 @@ mod optimize;
 
 pub use config::{AdamSettings, OptimizationConfig, Preset};
 pub use objective::{Objective, Sphere, TermValues, Weights};
-pub use optimize::{optimize_latent, LogitsOptimization, Progress, StageReport};
+pub use optimize::{optimize_latent, ErrorTrace, LogitsOptimization, Progress, StageReport};

@@ -61,6 +61,8 @@ pub struct TermValues {
     pub bones: f64,
     /// The largest distance (m) between a target and its joint; 0 without targets.
     pub worst_target_m: f64,
+    /// The mean distance (m) over the targets; 0 without targets.
+    pub mean_target_m: f64,
 }
 
 /// The per-sample loss `[b]` and what it is made of.
@@ -99,17 +101,18 @@ impl Objective {
     }
 
     /// `L_b = sum M (P - G)^2 / max(1, 3 sum M)` per sample (reference §6.1), and the largest
-    /// target distance per sample.
-    fn target_term(&self, joints: &Tensor<4>) -> (Tensor<1>, Tensor<1>) {
+    /// and the mean target distance per sample.
+    fn target_term(&self, joints: &Tensor<4>) -> (Tensor<1>, Tensor<1>, Tensor<1>) {
         let [b, f, j, _] = joints.dims();
         let device = joints.device();
         let targets = self.targets.to_device(&device);
         let w = targets.weights();
         let sq = (joints.clone() - targets.positions.clone()).square() * w.clone();
-        let count = w.clone().reshape([b, f * j]).sum_dim(1).reshape([b]);
-        let loss = sq.clone().reshape([b, f * j * 3]).sum_dim(1).reshape([b]) / (count * 3.0).clamp_min(1.0);
-        let distance = sq.detach().sum_dim(3).sqrt().reshape([b, f * j]).max_dim(1).reshape([b]);
-        (loss, distance)
+        let count = w.clone().detach().reshape([b, f * j]).sum_dim(1).reshape([b]);
+        let loss = sq.clone().reshape([b, f * j * 3]).sum_dim(1).reshape([b]) / (count.clone() * 3.0).clamp_min(1.0);
+        let distance = sq.detach().sum_dim(3).sqrt().reshape([b, f * j]);
+        let mean = distance.clone().sum_dim(1).reshape([b]) / count.clamp_min(1.0);
+        (loss, distance.max_dim(1).reshape([b]), mean)
     }
 
     /// Mean over (valid frame, listed joint, obstacle) of `max(0, r - |p - c|)` per sample
@@ -181,7 +184,7 @@ impl Objective {
             let w: Vec<f32> = self.weights.iter().map(|x| f(x) as f32).collect();
             Tensor::<1>::from_data(TensorData::new(w, [b]), &device)
         };
-        let (targets, worst) = self.target_term(&joints);
+        let (targets, worst, mean) = self.target_term(&joints);
         let obstacles = self.obstacle_term(&joints);
         let floor = self.floor_term(&joints);
         let bones = self.bone_term(&joints);
@@ -190,7 +193,8 @@ impl Objective {
             + floor.clone() * weight(|w| w.floor)
             + bones.clone() * weight(|w| w.bones);
         let host = |t: Tensor<1>| t.detach().into_data().convert::<f32>().try_to_vec::<f32>().expect("floats");
-        let (t, o, fl, bo, w) = (host(targets), host(obstacles), host(floor), host(bones), host(worst));
+        let (t, o, fl, bo) = (host(targets), host(obstacles), host(floor), host(bones));
+        let (w, m) = (host(worst), host(mean));
         let terms = (0..b)
             .map(|k| TermValues {
                 targets: t[k] as f64,
@@ -198,6 +202,7 @@ impl Objective {
                 floor: fl[k] as f64,
                 bones: bo[k] as f64,
                 worst_target_m: w[k] as f64,
+                mean_target_m: m[k] as f64,
             })
             .collect();
         Evaluation { loss, terms }

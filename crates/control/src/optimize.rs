@@ -25,6 +25,31 @@ pub struct StageReport {
     pub terms: Vec<TermValues>,
     /// Wall time of the stage for the whole batch.
     pub seconds: f64,
+    /// Each sample's target errors after 0, 1, 2, ... updates, up to where the batch stopped.
+    #[serde(skip)]
+    pub traces: Vec<ErrorTrace>,
+}
+
+/// One sample's target errors along an optimisation: entry `i` is after `i` updates; a sample
+/// that met the tolerance keeps its values from then on.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ErrorTrace {
+    pub mean_m: Vec<f32>,
+    pub worst_m: Vec<f32>,
+}
+
+impl ErrorTrace {
+    fn push(&mut self, terms: &TermValues) {
+        self.mean_m.push(terms.mean_target_m as f32);
+        self.worst_m.push(terms.worst_target_m as f32);
+    }
+
+    /// `(mean, worst)` after `updates` updates: the last recorded values when the trace
+    /// stopped earlier (every later update was skipped).
+    pub fn at(&self, updates: usize) -> Option<(f32, f32)> {
+        let i = updates.min(self.mean_m.len().checked_sub(1)?);
+        Some((self.mean_m[i], self.worst_m[i]))
+    }
 }
 
 fn adamw(s: &AdamSettings) -> burn::optim::AdamW {
@@ -57,11 +82,13 @@ fn minimize<const D: usize>(
     let mut x = start.inner().detach();
     let device = x.device();
     let mut last_terms = None;
+    let mut traces = vec![ErrorTrace::default(); b];
     for it in 0..iterations {
         let leaf = x.clone().autodiff().require_grad();
         let evaluation = objective.evaluate(decode(leaf.clone(), it));
         for (k, terms) in evaluation.terms.iter().enumerate() {
             done[k] |= met(terms, config.tolerance);
+            traces[k].push(terms);
         }
         last_terms = Some(evaluation.terms.clone());
         if done.iter().all(|d| *d) {
@@ -71,7 +98,7 @@ fn minimize<const D: usize>(
         // Summed, not averaged, over the batch: each sample's gradient is its own.
         let grads = evaluation.loss.sum().backward();
         let grad = leaf.grad(&grads).expect("the objective depends on the optimised tensor");
-        let (next, s) = optimizer.step(config.adam.lr, leaf.inner(), grad, state);
+        let (next, s) = optimizer.step(config.adam.lr_at(it, iterations), leaf.inner(), grad, state);
         state = s;
         let frozen = Tensor::<1, Bool>::from_data(burn::tensor::TensorData::new(done.clone(), [b]), &device);
         let mut shape = [1usize; D];
@@ -84,11 +111,17 @@ fn minimize<const D: usize>(
     }
     // The terms of what is returned: the loop's last evaluation holds them only when no
     // update followed it.
+    let stopped_early = done.iter().all(|d| *d);
     let terms = match last_terms {
         Some(terms) if ran.iter().all(|r| *r == 0) => terms,
         _ => objective.evaluate(decode(x.clone(), iterations)).terms,
     };
-    (x, StageReport { iterations: ran, terms, seconds: clock.elapsed().as_secs_f64() })
+    if !stopped_early {
+        for (trace, t) in traces.iter_mut().zip(&terms) {
+            trace.push(t);
+        }
+    }
+    (x, StageReport { iterations: ran, terms, seconds: clock.elapsed().as_secs_f64(), traces })
 }
 
 /// Optimise the continuous latent `[b, n, code_dim]` (the expectation of the last logits plus
@@ -214,7 +247,7 @@ mod tests {
         let objective = reference(targets(1, frames, &[(0, 20, 0, goal)], &device), vec![frames]);
         let start = latent(1, n, &device);
         let before = distance(joint(&des.joints(start.clone()), 0, 20, 0), goal);
-        let config = OptimizationConfig { final_iters: 400, ..OptimizationConfig::preset(Preset::Medium) };
+        let config = OptimizationConfig { final_iters: 400, ..OptimizationConfig::preset(Preset::PaperMedium) };
         let mut calls = 0u64;
         let (x, report) = optimize_latent(&des, start, &objective, &config, &mut |k| calls += k);
         let after = distance(joint(&des.joints(x), 0, 20, 0), goal);
@@ -222,7 +255,13 @@ mod tests {
         assert!(after <= 1e-3 + 1e-5, "reached within the 1 mm tolerance: {after} m (from {before} m)");
         assert!(report.iterations[0] < 400, "stopped early at the tolerance: {:?}", report.iterations);
         assert!((report.terms[0].worst_target_m - after as f64).abs() < 1e-4);
+        assert!((report.terms[0].mean_target_m - after as f64).abs() < 1e-4, "one target: its mean is its worst");
         assert_eq!(calls, 400, "the progress callback hears of every planned iteration");
+        // The trace: the start, then one entry per update, ending where the optimisation did.
+        let trace = &report.traces[0];
+        assert_eq!(trace.mean_m.len(), report.iterations[0] + 1);
+        assert!((trace.worst_m[0] - before).abs() < 1e-4 && (trace.at(10_000).unwrap().1 - after).abs() < 1e-4);
+        assert_eq!(trace.at(10_000), trace.at(report.iterations[0]));
     }
 
     #[test]
@@ -234,7 +273,7 @@ mod tests {
         let (n, frames) = (8, 32);
         let start = latent(2, n, &device);
         let both = targets(2, frames, &[(0, 10, 0, [0.3, 1.0, 0.2]), (1, 25, 15, [0.0, 2.5, 1.0])], &device);
-        let config = OptimizationConfig { final_iters: 60, ..OptimizationConfig::preset(Preset::Fast) };
+        let config = OptimizationConfig { final_iters: 60, ..OptimizationConfig::preset(Preset::PaperFast) };
         let (batch, report) = optimize_latent(&des, start.clone(), &reference(both, vec![frames; 2]), &config, &mut |_| {});
         let alone_targets = targets(1, frames, &[(0, 10, 0, [0.3, 1.0, 0.2])], &device);
         let (alone, _) =
@@ -257,7 +296,7 @@ mod tests {
         let sphere = Sphere { center: pelvis, radius: 0.3, joints: vec![0] };
         let mut objective = reference(targets(1, frames, &[], &device), vec![frames]);
         objective.obstacles = vec![vec![sphere]];
-        let config = OptimizationConfig { final_iters: 300, ..OptimizationConfig::preset(Preset::Fast) };
+        let config = OptimizationConfig { final_iters: 300, ..OptimizationConfig::preset(Preset::PaperFast) };
         let before = objective.evaluate(joints).terms[0].obstacles;
         let (x, report) = optimize_latent(&des, start.clone(), &objective, &config, &mut |_| {});
         let moved = des.joints(x);
@@ -296,7 +335,7 @@ mod tests {
         // Bones alone are not a goal a motion "meets": give it a target so that it runs.
         let mut with_target = Objective::targets(targets(1, frames, &[(0, 0, 0, [0.0, 0.9, 0.0])], &device), vec![frames]);
         with_target.weights = vec![Weights { targets: 0.0, ..Weights::default() }];
-        let config = OptimizationConfig { final_iters: 200, tolerance: None, ..OptimizationConfig::preset(Preset::Fast) };
+        let config = OptimizationConfig { final_iters: 200, tolerance: None, ..OptimizationConfig::preset(Preset::PaperFast) };
         let (x, _) = optimize_latent(&des, start, &with_target, &config, &mut |_| {});
         let after = objective.evaluate(des.joints(x)).terms[0].bones;
         assert!(after < 0.4 * before, "bone term {before} -> {after}");
@@ -315,7 +354,7 @@ mod tests {
         let wrist = 21;
         let goal = joint(&des.joints_of_logits(other, None, &padding, 1.0, None), 0, 16, wrist);
         let objective = reference(targets(1, frames, &[(0, 16, wrist, goal)], &device), vec![frames]);
-        let config = OptimizationConfig { step_iters: 50, tolerance: None, ..OptimizationConfig::preset(Preset::Accurate) };
+        let config = OptimizationConfig { step_iters: 50, tolerance: None, ..OptimizationConfig::preset(Preset::PaperAccurate) };
         let mut progress = |_| {};
         let mut hook =
             LogitsOptimization { des: &des, objective: &objective, config, seeds: vec![7], progress: &mut progress, reports: vec![] };

@@ -113,6 +113,8 @@ pub fn demo_control() -> ControlInput {
 pub struct BenchReport {
     pub sizes: Sizes,
     pub batch: usize,
+    /// Whether the presets ran with the regularizer.
+    pub regularized_presets: bool,
     /// `(name, timing)` of each part, in the order measured.
     pub parts: Vec<(String, Timing)>,
     /// `(name, timing)` of each end-to-end run (`base`, `regularizer`, then the presets).
@@ -139,14 +141,16 @@ impl Run {
     }
 }
 
-/// Time the parts at `batch` (`runs` each, `lo_iterations` per logits-optimisation timing) and
-/// the chosen end-to-end runs; `progress` hears the name of each measurement as it starts.
+/// Time the parts at `batch` (`runs` each) and the chosen end-to-end runs, the presets with
+/// the regularizer when `regularize`; `progress` hears the name of each measurement as it starts.
+#[allow(clippy::too_many_arguments)]
 pub fn bench(
     generator: &Generator,
     sizes: Sizes,
     batch: usize,
     runs: usize,
     ends: &[Run],
+    regularize: bool,
     progress: &mut dyn FnMut(&str),
 ) -> Result<BenchReport> {
     let device = generator.device().clone();
@@ -214,18 +218,27 @@ pub fn bench(
         weights: vec![Weights::default(); batch],
         lengths: vec![FRAMES; batch],
     };
+    // One iteration (decoder forward, loss, backward to the latent, AdamW step): the stage
+    // with ten iterations less the median stage with none (which still decodes and scores its
+    // result once), divided by ten.
     const ITERATIONS: usize = 10;
-    let optimization = OptimizationConfig { final_iters: ITERATIONS, tolerance: None, ..OptimizationConfig::off() };
-    // One iteration (decoder forward, loss, backward to the latent, AdamW step): ten timed
-    // together, divided.
-    part("logits_optimization_iteration", &mut || {
-        sync(optimize_latent(generator.decode(), latent.clone(), &objective, &optimization, &mut |_| {}).0);
-        Ok(())
-    })?;
-    if let Some((_, t)) = parts.last_mut() {
-        let n = ITERATIONS as f64;
-        *t = Timing { median: t.median / n, min: t.min / n, max: t.max / n, runs: t.runs };
-    }
+    let stage = |iterations: usize| OptimizationConfig { final_iters: iterations, tolerance: None, ..OptimizationConfig::off() };
+    let (start, objective) = (&latent, &objective);
+    let lo = |config: OptimizationConfig| {
+        move || -> Result<()> {
+            sync(optimize_latent(generator.decode(), start.clone(), objective, &config, &mut |_| {}).0);
+            Ok(())
+        }
+    };
+    progress("logits_optimization_iteration");
+    let empty = time(runs, lo(stage(0)))?;
+    let full = time(runs, lo(stage(ITERATIONS)))?;
+    let n = ITERATIONS as f64;
+    let per = |t: f64| ((t - empty.median) / n).max(0.0);
+    parts.push((
+        "logits_optimization_iteration".to_string(),
+        Timing { median: per(full.median), min: per(full.min), max: per(full.max), runs: full.runs },
+    ));
     let requests: Vec<Request> = (0..batch).map(|k| Request { text: PROMPT.into(), frames: FRAMES, seed: k as u64 }).collect();
     let mut presets = Vec::new();
     for run in ends {
@@ -236,9 +249,12 @@ pub fn bench(
         };
         let timing = time(runs, || match run {
             Run::Base => generator.generate(&requests, &config).map(|_| ()),
-            _ => generator.generate_controlled(&requests, &controls, &config, true, &optimization, &mut |_| {}).map(|_| ()),
+            Run::Regularizer => generator.generate_controlled(&requests, &controls, &config, true, &optimization, &mut |_| {}).map(|_| ()),
+            Run::Preset(_) => {
+                generator.generate_controlled(&requests, &controls, &config, regularize, &optimization, &mut |_| {}).map(|_| ())
+            }
         })?;
         presets.push((run.name().to_string(), timing));
     }
-    Ok(BenchReport { sizes, batch, parts, presets })
+    Ok(BenchReport { sizes, batch, regularized_presets: regularize, parts, presets })
 }

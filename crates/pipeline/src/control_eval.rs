@@ -7,7 +7,7 @@
 //! truth, R-precision, matching score, diversity), and the ground truth itself is a row, with
 //! a negative control: the ground truth against shuffled captions.
 
-use maskcontrol_control::OptimizationConfig;
+use maskcontrol_control::{ErrorTrace, OptimizationConfig};
 use maskcontrol_data::humanml3d::{Dataset, Split};
 use maskcontrol_eval::control::{control_errors, foot_skating_ratio, Averaging, ControlErrors, JointTarget};
 use maskcontrol_mmm::generate::GenerationConfig;
@@ -117,6 +117,43 @@ pub struct Summary {
     pub text_motion: Option<TextMotionScores>,
 }
 
+/// The controlled row's target errors against the number of final-latent updates, read off
+/// each motion's trace (a motion that met the tolerance keeps its values from then on): what
+/// the same schedule with a smaller budget reaches.
+#[derive(Clone, Debug, Serialize)]
+pub struct Convergence {
+    pub updates: Vec<usize>,
+    /// Mean over the cases of each case's mean target distance (m).
+    pub control_error: Vec<f64>,
+    /// Share of the cases with a target beyond 50 cm (Traj. Err. per entry).
+    pub missed_50cm: Vec<f64>,
+    /// Share of the cases with every target within 1 cm.
+    pub within_1cm: Vec<f64>,
+}
+
+impl Convergence {
+    /// `None` without traces (no final optimisation).
+    pub fn of(traces: &[ErrorTrace], budget: usize) -> Option<Self> {
+        if budget == 0 || traces.iter().all(|t| t.mean_m.is_empty()) {
+            return None;
+        }
+        let n = traces.len() as f64;
+        let updates: Vec<usize> = (0..=budget).collect();
+        let share = |u: usize, f: &dyn Fn(f32, f32) -> bool| {
+            traces.iter().filter(|t| t.at(u).is_some_and(|(mean, worst)| f(mean, worst))).count() as f64 / n
+        };
+        Some(Self {
+            control_error: updates
+                .iter()
+                .map(|u| traces.iter().filter_map(|t| t.at(*u)).map(|(m, _)| f64::from(m)).sum::<f64>() / n)
+                .collect(),
+            missed_50cm: updates.iter().map(|u| share(*u, &|_, worst| worst > 0.5)).collect(),
+            within_1cm: updates.iter().map(|u| share(*u, &|_, worst| worst <= 0.01)).collect(),
+            updates,
+        })
+    }
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct Report {
     pub protocol: Protocol,
@@ -126,6 +163,8 @@ pub struct Report {
     /// With the model's control: the regularizer when the folder has one, and the optimisation.
     pub controlled: Vec<Errors>,
     pub controlled_summary: Summary,
+    /// The controlled row's errors against final-latent updates (with a final optimisation).
+    pub convergence: Option<Convergence>,
     /// The base alone (no regularizer, no optimisation), when asked for.
     pub base: Option<Vec<Errors>>,
     pub base_summary: Option<Summary>,
@@ -275,8 +314,10 @@ pub fn run(
         }
         None => None,
     };
-    let mut measure = |regularize: bool, optimization: &OptimizationConfig| -> Result<(Summary, Vec<Errors>)> {
+    type Measured = (Summary, Vec<Errors>, Vec<ErrorTrace>);
+    let mut measure = |regularize: bool, optimization: &OptimizationConfig| -> Result<Measured> {
         let motions = generator.generate_controlled(&requests, &controls, config, regularize, optimization, &mut *progress)?;
+        let traces = motions.iter().map(|m| m.report.final_trace.clone()).collect();
         let features: Vec<Features> = motions.iter().map(|m| m.features.clone()).collect();
         let per_case: Vec<Errors> = motions
             .iter()
@@ -290,11 +331,12 @@ pub fn run(
                 }
             })
             .collect();
-        Ok((summary(&per_case, reference.as_ref().map(|r| r.scores(&features))), per_case))
+        Ok((summary(&per_case, reference.as_ref().map(|r| r.scores(&features))), per_case, traces))
     };
-    let (controlled_summary, controlled) = measure(true, optimization)?;
+    let (controlled_summary, controlled, traces) = measure(true, optimization)?;
+    let convergence = Convergence::of(&traces, optimization.final_iters);
     let (base_summary, base) =
-        if with_base { measure(false, &OptimizationConfig::off()).map(|(s, e)| (Some(s), Some(e)))? } else { (None, None) };
+        if with_base { measure(false, &OptimizationConfig::off()).map(|(s, e, _)| (Some(s), Some(e)))? } else { (None, None) };
     let (ground_truth_summary, shuffled_ground_truth) = match &reference {
         Some(r) => {
             // The ground truth's embeddings are the reference's own: no second evaluator pass.
@@ -308,6 +350,7 @@ pub fn run(
         seed,
         optimization: *optimization,
         controlled_summary,
+        convergence,
         base_summary,
         ground_truth_summary,
         shuffled_ground_truth,

@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
-use maskcontrol_control::{optimize_latent, LogitsOptimization, Objective, OptimizationConfig, StageReport, TermValues};
+use maskcontrol_control::{optimize_latent, ErrorTrace, LogitsOptimization, Objective, OptimizationConfig, StageReport, TermValues};
 use maskcontrol_mmm::generate::{
     generate_residual, padding_mask, unmask, BaseOutput, GenerationConfig, MaskedModel, NoHook, Sampling, StepHook,
 };
@@ -56,6 +56,9 @@ pub struct ControlReport {
     /// The objective's terms on the returned motion.
     pub terms: TermValues,
     pub seconds: Seconds,
+    /// The target errors along the final optimisation (empty when it is off).
+    #[serde(skip)]
+    pub final_trace: ErrorTrace,
 }
 
 /// Wall time per stage: the batch's time divided by its size (its requests run together).
@@ -219,6 +222,7 @@ impl Generator {
                         regularized: regularizer.is_some(),
                         step_iterations: steps.iter().map(|r| r.iterations[k]).collect(),
                         final_iterations: last.iterations.get(k).copied().unwrap_or(0),
+                        final_trace: last.traces.get(k).cloned().unwrap_or_default(),
                         terms: terms[k].clone(),
                         seconds: Seconds {
                             generation: generation_seconds * share,

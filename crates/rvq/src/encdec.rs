@@ -5,7 +5,7 @@ use burn::nn::interpolate::{Interpolate1d, Interpolate1dConfig, InterpolateMode}
 use burn::nn::{Dropout, DropoutConfig, PaddingConfig1d, Relu};
 use burn::prelude::*;
 
-use crate::RvqVaeConfig;
+use crate::{conv, RvqVaeConfig};
 
 fn conv(cin: usize, cout: usize, kernel: usize, device: &Device) -> Conv1d {
     let pad = kernel / 2;
@@ -35,8 +35,8 @@ impl ResConv1dBlock {
     }
 
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let h = self.conv1.forward(self.relu.forward(x.clone()));
-        let h = self.conv2.forward(self.relu.forward(h));
+        let h = conv::forward(&self.conv1, self.relu.forward(x.clone()));
+        let h = conv::forward(&self.conv2, self.relu.forward(h));
         x + self.dropout.forward(h)
     }
 }
@@ -96,9 +96,9 @@ impl Encoder {
     }
 
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let h = self.relu.forward(self.conv_in.forward(x.swap_dims(1, 2)));
+        let h = self.relu.forward(conv::forward(&self.conv_in, x.swap_dims(1, 2)));
         let h = self.stages.iter().fold(h, |h, s| s.res.forward(s.down.forward(h)));
-        self.conv_out.forward(h).swap_dims(1, 2)
+        conv::forward(&self.conv_out, h).swap_dims(1, 2)
     }
 }
 
@@ -143,10 +143,10 @@ impl Decoder {
     }
 
     pub fn forward(&self, latent: Tensor<3>) -> Tensor<3> {
-        let h = self.relu.forward(self.conv_in.forward(latent.swap_dims(1, 2)));
-        let h = self.stages.iter().fold(h, |h, s| s.conv.forward(s.up.forward(s.res.forward(h))));
-        let h = self.relu.forward(self.conv_mid.forward(h));
-        self.conv_out.forward(h).swap_dims(1, 2)
+        let h = self.relu.forward(conv::forward(&self.conv_in, latent.swap_dims(1, 2)));
+        let h = self.stages.iter().fold(h, |h, s| conv::forward(&s.conv, s.up.forward(s.res.forward(h))));
+        let h = self.relu.forward(conv::forward(&self.conv_mid, h));
+        conv::forward(&self.conv_out, h).swap_dims(1, 2)
     }
 }
 

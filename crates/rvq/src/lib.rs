@@ -10,6 +10,7 @@
 //! - [`RvqVaeConfig`]: every size, with [`RvqVaeConfig::paper`], [`RvqVaeConfig::cpu`],
 //!   [`RvqVaeConfig::tiny`];
 //! - [`encdec`]: `ResConv1dBlock`, `Resnet1d`, `Encoder`, `Decoder`;
+//! - [`conv`]: their stride-1 convolutions as one matrix product each (im2col);
 //! - [`quantizer`]: one EMA codebook with dead-code reset;
 //! - [`residual`]: the residual stack with quantize dropout;
 //! - [`model`]: the full model, its training step and its loss;
@@ -17,6 +18,7 @@
 //!   latents to joints that control differentiates.
 
 pub mod config;
+pub mod conv;
 pub mod encdec;
 pub mod expectation;
 pub mod model;

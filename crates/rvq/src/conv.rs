@@ -1,0 +1,103 @@
+//! Stride-1 1D convolutions as one matrix product (im2col), the lowering PyTorch's CPU backend
+//! uses for these shapes.
+//!
+//! Why: Burn 0.22's Flex runs the tokenizer decoder's convolutions at about 40 % of what its
+//! own gemm reaches on the same products at batch 1 (BENCHMARKS.md, "Convolutions as matrix
+//! products"), and every logits-optimisation iteration is a decoder forward and backward. With
+//! the batch folded into the product's columns the lowering is as fast as Flex's convolution
+//! at batch 32 too, so it is used at every batch.
+
+use burn::nn::conv::Conv1d;
+use burn::nn::PaddingConfig1d;
+use burn::prelude::*;
+
+/// `conv.forward(x)`, lowered to a matrix product where the convolution allows it (stride 1,
+/// one group, explicit padding); the same function of `x` and the weights either way, to float
+/// rounding, with gradients for both.
+pub fn forward(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
+    match padding(conv) {
+        Some(pad) if conv.stride == 1 && conv.groups == 1 => as_matmul(conv, pad, x),
+        _ => conv.forward(x),
+    }
+}
+
+/// The explicit `(left, right)` padding; `Same` is left to Burn, whose rule for it depends
+/// on the input length.
+fn padding(conv: &Conv1d) -> Option<(usize, usize)> {
+    match conv.padding {
+        PaddingConfig1d::Explicit(left, right) => Some((left, right)),
+        PaddingConfig1d::Valid => Some((0, 0)),
+        PaddingConfig1d::Same => None,
+    }
+}
+
+/// `y[b, o, t] = bias[o] + sum_{c, j} W[o, c, j] x_pad[b, c, t + j d]` as one product
+/// `W [out, in k] @ cols [in k, batch t]`: the rows of `cols` in `(c, j)` order so that `W`
+/// needs only a reshape, and the batch folded into the columns so that any batch is one gemm.
+fn as_matmul(conv: &Conv1d, (left, right): (usize, usize), x: Tensor<3>) -> Tensor<3> {
+    let [b, cin, length] = x.dims();
+    let (k, d) = (conv.kernel_size, conv.dilation);
+    let out_len = length + left + right - d * (k - 1);
+    let weight = conv.weight.val();
+    let cout = weight.dims()[0];
+    let weight = weight.reshape([cout, cin * k]);
+    // [in, batch, time]: a view for batch 1, one copy otherwise.
+    let x = x.swap_dims(0, 1);
+    let cols = if k == 1 && left == 0 && right == 0 {
+        x.reshape([cin, b * out_len])
+    } else {
+        let device = x.device();
+        let mut parts = Vec::with_capacity(3);
+        if left > 0 {
+            parts.push(Tensor::zeros([cin, b, left], &device));
+        }
+        parts.push(x);
+        if right > 0 {
+            parts.push(Tensor::zeros([cin, b, right], &device));
+        }
+        let padded = Tensor::cat(parts, 2);
+        let taps: Vec<Tensor<3>> = (0..k).map(|j| padded.clone().slice([0..cin, 0..b, j * d..j * d + out_len])).collect();
+        Tensor::stack::<4>(taps, 1).reshape([cin * k, b * out_len])
+    };
+    let y = weight.matmul(cols);
+    let y = match &conv.bias {
+        Some(bias) => y + bias.val().reshape([cout, 1]),
+        None => y,
+    };
+    y.reshape([cout, b, out_len]).swap_dims(0, 1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::nn::conv::Conv1dConfig;
+    use burn::tensor::Distribution;
+
+    fn max_diff(a: Tensor<3>, b: Tensor<3>) -> f32 {
+        (a - b).abs().max().into_scalar::<f32>()
+    }
+
+    /// Burn's own convolution is the reference, for the decoder's shapes and odd ones.
+    #[test]
+    fn the_matmul_lowering_equals_burns_convolution_and_its_gradients() {
+        let device = Device::flex().autodiff();
+        device.seed(11);
+        for (cin, cout, k, d, pad, b, len) in
+            [(16, 8, 3, 1, (1, 1), 1, 12), (16, 8, 3, 9, (9, 9), 2, 20), (8, 5, 1, 1, (0, 0), 3, 7), (6, 4, 3, 2, (0, 3), 1, 9)]
+        {
+            let conv = Conv1dConfig::new(cin, cout, k).with_dilation(d).with_padding(PaddingConfig1d::Explicit(pad.0, pad.1)).init(&device);
+            let x = Tensor::<3>::random([b, cin, len], Distribution::Normal(0.0, 1.0), &device).require_grad();
+            let reference = conv.forward(x.clone());
+            let lowered = as_matmul(&conv, pad, x.clone());
+            assert_eq!(reference.dims(), lowered.dims());
+            assert!(max_diff(reference.clone(), lowered.clone()) < 1e-5);
+            let weights = Tensor::<3>::random(reference.dims(), Distribution::Normal(0.0, 1.0), &device.clone().inner());
+            let grads_ref = (reference * weights.clone().autodiff()).sum().backward();
+            let grads_low = (lowered * weights.autodiff()).sum().backward();
+            assert!(max_diff(x.grad(&grads_ref).unwrap(), x.grad(&grads_low).unwrap()) < 1e-4);
+            let w_ref = conv.weight.grad(&grads_ref).unwrap();
+            let w_low = conv.weight.grad(&grads_low).unwrap();
+            assert!(max_diff(w_ref, w_low) < 1e-4, "weight gradients for cin {cin} k {k} d {d}");
+        }
+    }
+}
