@@ -29,7 +29,7 @@ fn bench_times_every_part_and_run() {
         let (s, min, max) = (p["seconds"].as_f64().unwrap(), p["min"].as_f64().unwrap(), p["max"].as_f64().unwrap());
         assert!(s > 0.0 && min <= s && s <= max, "{run}: {p}");
     }
-    // fast = base work + 100 optimisation iterations: slower than the base.
+    // fast = base work + 20 optimisation iterations: slower than the base.
     assert!(r["presets"]["fast"]["seconds"].as_f64() > r["presets"]["base"]["seconds"].as_f64(), "{r}");
     assert_clean_failure(&maskcontrol(&["bench", "--sizes", "tiny", "--presets", "turbo"]), "turbo");
     // The parts alone, as the side-by-side harness asks for them.

@@ -50,17 +50,15 @@ pub struct BenchArgs {
 fn runs(names: &[String]) -> Result<Vec<Run>> {
     names
         .iter()
-        .filter(|n| !matches!(n.trim(), "" | "none"))
-        .map(|n| match n.trim() {
+        .map(|n| n.trim())
+        .filter(|n| !matches!(*n, "" | "none"))
+        .map(|n| match n {
             "base" => Ok(Run::Base),
             "regularizer" => Ok(Run::Regularizer),
-            other => Preset::from_name(other)
-                .map(Run::Preset)
-                .ok_or_else(|| {
-                    anyhow::anyhow!(
-                        "--presets: unknown run '{other}' (base, regularizer, fast, balanced, medium, accurate, paper-fast, paper-medium, paper-accurate, none)"
-                    )
-                }),
+            other => Preset::from_name(other).map(Run::Preset).ok_or_else(|| {
+                let presets: Vec<&str> = Preset::ALL.iter().map(|p| p.name()).collect();
+                anyhow::anyhow!("--presets: unknown run '{other}' (base, regularizer, {}, none)", presets.join(", "))
+            }),
         })
         .collect()
 }

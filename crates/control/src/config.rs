@@ -62,12 +62,12 @@ pub enum Preset {
 /// `fast`'s final-latent budget and rate: the fewest iterations at which the validation split
 /// reached what `paper-fast`'s 100 at 0.06 reach (Avg. Err. and Traj. Err., pelvis and cross).
 pub const FAST_FINAL_ITERS: usize = 20;
-const FAST_LR: (f64, Option<f64>) = (0.5, None);
+const FAST_LR: f64 = 0.5;
 /// `balanced`'s final-latent budget and rate: the fewest iterations found to reach
 /// accurate-level precision (Traj. and Loc. Err. 0, Avg. Err. under 1 cm, pelvis and cross) on
 /// the validation split; the paper's 0.06 needs 300, falling rates did worse.
 pub const BALANCED_FINAL_ITERS: usize = 250;
-const BALANCED_LR: (f64, Option<f64>) = (0.1, None);
+const BALANCED_LR: f64 = 0.1;
 
 impl Preset {
     pub const ALL: [Preset; 7] =
@@ -102,12 +102,12 @@ impl Preset {
 
     /// The optimiser: the reference's for the paper's schedules; higher rates for the shorter ones.
     pub fn adam(self) -> AdamSettings {
-        let rate = |(lr, lr_final): (f64, Option<f64>)| AdamSettings { lr, lr_final, ..AdamSettings::default() };
-        match self {
-            Preset::Fast => rate(FAST_LR),
-            Preset::Balanced => rate(BALANCED_LR),
-            _ => AdamSettings::default(),
-        }
+        let lr = match self {
+            Preset::Fast => FAST_LR,
+            Preset::Balanced => BALANCED_LR,
+            _ => return AdamSettings::default(),
+        };
+        AdamSettings { lr, ..AdamSettings::default() }
     }
 }
 

@@ -249,9 +249,10 @@ pub fn bench(
         };
         let timing = time(runs, || match run {
             Run::Base => generator.generate(&requests, &config).map(|_| ()),
-            Run::Regularizer => generator.generate_controlled(&requests, &controls, &config, true, &optimization, &mut |_| {}).map(|_| ()),
-            Run::Preset(_) => {
-                generator.generate_controlled(&requests, &controls, &config, regularize, &optimization, &mut |_| {}).map(|_| ())
+            // The `regularizer` run is the regularizer whatever the presets do.
+            _ => {
+                let regularized = regularize || *run == Run::Regularizer;
+                generator.generate_controlled(&requests, &controls, &config, regularized, &optimization, &mut |_| {}).map(|_| ())
             }
         })?;
         presets.push((run.name().to_string(), timing));
