@@ -54,6 +54,9 @@ enum Command {
     /// Use a trained motion tokenizer.
     #[command(subcommand)]
     Vq(commands::vq::Vq),
+    /// Figures from evaluation reports, as PNG.
+    #[command(subcommand)]
+    Plot(commands::plot::Plot),
     /// Time generation and its parts at the paper's or the cpu sizes with random weights
     /// (the official demo's request: 196 frames, pelvis and left wrist at every frame).
     Bench(commands::bench::BenchArgs),
@@ -85,6 +88,7 @@ fn main() -> ExitCode {
         Command::Export(c) => commands::export::run(c),
         Command::Eval(c) => commands::eval::run(c, cli.backend),
         Command::Model(c) => commands::model::run(c),
+        Command::Plot(c) => commands::plot::run(c),
         Command::Bench(c) => commands::bench::run(c, cli.backend),
         Command::Backends => backend::check(cli.backend.unwrap_or(backend::Backend::Cpu)),
     };

@@ -91,3 +91,45 @@ fn committed_evaluator_on_the_test_split_ground_truth() {
     let (model_rate, shuffled, no_text) = (rate("model"), rate("shuffled prompts"), rate("no text (guidance scale 0)"));
     assert!(model_rate >= 0.4 && model_rate >= shuffled.max(no_text) + 0.2, "model {model_rate}, shuffled {shuffled}, no text {no_text}");
 }
+
+/// `plot` on the committed reports: a PNG of the expected size; a report missing a row's
+/// figures is refused with its name and leaves no picture behind.
+#[test]
+fn plot_draws_the_committed_reports_and_refuses_a_broken_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let results = repo().join("docs/results");
+    let png_size = |path: &Path| {
+        let bytes = std::fs::read(path).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{} is a PNG", path.display());
+        let be = |at: usize| u32::from_be_bytes(bytes[at..at + 4].try_into().unwrap());
+        (be(16), be(20))
+    };
+    let tradeoff = dir.path().join("tradeoff.png");
+    let fast = results.join("control-fast-test.json");
+    let balanced = results.join("control-balanced-test.json");
+    let o = maskcontrol(&[
+        "plot",
+        "tradeoff",
+        path_str(&fast),
+        path_str(&balanced),
+        "--protocol",
+        "pelvis,cross",
+        "--out",
+        path_str(&tradeoff),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(png_size(&tradeoff).0, 2 * 720, "two panels side by side");
+    let convergence = dir.path().join("convergence.png");
+    let o = maskcontrol(&["plot", "convergence", path_str(&results.join("convergence-val.json")), "--out", path_str(&convergence)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(png_size(&convergence), (2 * 720, 2 * 540 + 40), "error and share panels for pelvis and cross");
+
+    let broken = dir.path().join("broken.json");
+    std::fs::write(&broken, r#"{"rows": [{"name": "fast", "protocol": "pelvis"}]}"#).unwrap();
+    let out = dir.path().join("broken.png");
+    let o = maskcontrol(&["plot", "tradeoff", path_str(&broken), "--out", path_str(&out)]);
+    assert_clean_failure(&o, "broken.json");
+    assert!(!out.exists());
+    let o = maskcontrol(&["plot", "convergence", path_str(&fast), "--out", path_str(&out)]);
+    assert_clean_failure(&o, "control-fast-test.json");
+}

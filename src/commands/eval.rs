@@ -7,7 +7,7 @@ use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_pipeline::{text_checks, Generator};
 
 use crate::backend::{self, Backend};
-use crate::commands::sampling::{planned_iterations, OptimizationArgs, SamplingArg};
+use crate::commands::sampling::{planned_iterations, OptimizationArgs, SamplerArgs, SamplingArg};
 use crate::commands::vq::SplitArg;
 
 /// The settings of `eval control`.
@@ -15,6 +15,9 @@ use crate::commands::vq::SplitArg;
 pub struct ControlArgs {
     #[command(flatten)]
     optimization: OptimizationArgs,
+    /// The sampler (`--steps 1..10` is the paper's Table 11 and, in the base row, Table 12).
+    #[command(flatten)]
+    sampler: SamplerArgs,
     /// Skip the base-alone reference row.
     #[arg(long)]
     no_base: bool,
@@ -42,6 +45,10 @@ pub struct ControlArgs {
     /// Also write the rows as a Markdown table (the layout of the paper's appendix tables).
     #[arg(long)]
     markdown: Option<PathBuf>,
+    /// Also draw the final-stage convergence curves as PNG (control error and share within 1 cm
+    /// against updates, a panel per protocol; `plot convergence` draws several runs together).
+    #[arg(long)]
+    plot: Option<PathBuf>,
 }
 
 /// What every evaluation reads and writes.
@@ -84,7 +91,7 @@ pub enum Eval {
         #[command(flatten)]
         io: EvalIo,
         #[command(flatten)]
-        args: ControlArgs,
+        args: Box<ControlArgs>,
     },
     /// The evaluator network on a split's ground truth: R-precision, matching score, diversity
     /// and FID of the clips against their own captions, beside two negative controls that must
@@ -151,15 +158,27 @@ fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> 
     let densities = densities(&a.density)?;
     anyhow::ensure!(a.repeats >= 1 && a.clips >= 1, "--repeats and --clips must be at least 1");
     let config = a.optimization.config()?;
+    let generation = a.sampler.config()?;
+    anyhow::ensure!(
+        a.plot.is_none() || config.final_iters > 0,
+        "--plot draws the final-latent convergence curves, and this schedule has no final-latent iterations"
+    );
     let (model, dataset, generator) = load(&io, backend)?;
     if generator.regularizer_joints().is_none() && config.is_off() {
         anyhow::bail!("{}: the model folder has no Logits Regularizer and --preset is off: nothing to evaluate", model.display());
     }
+    // Rows say what departs from the paper's sampler, so tables of several runs stay readable.
+    let steps = match generation.steps {
+        n if n == GenerationConfig::default().steps => String::new(),
+        1 => ", 1 step".to_string(),
+        n => format!(", {n} steps"),
+    };
     let control_name = match (generator.regularizer_joints().is_some(), config.is_off()) {
         (true, true) => "regularizer".to_string(),
         (true, false) => format!("regularizer + {}", a.optimization.name()),
         (false, _) => a.optimization.name().to_string(),
-    };
+    } + &steps;
+    let base_name = format!("base{steps}");
     let evaluator = maskcontrol_pipeline::text_motion_eval::Evaluator::load(&model, generator.device())?;
     if evaluator.is_none() {
         eprintln!("note: {} has no evaluator: the text-motion columns stay empty (train one: train evaluator)", model.display());
@@ -178,18 +197,9 @@ fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> 
             let cases = control_eval::cases(&dataset, a.split.into(), a.clips, p, &densities, seed, &generator)?;
             clips = cases.len();
             let runs = cases.len().div_ceil(32) as u64;
-            let bar = super::progress_bar(runs * planned_iterations(&config, GenerationConfig::default().steps), "optimisation iterations");
-            let report = control_eval::run(
-                &generator,
-                p,
-                cases,
-                seed,
-                &GenerationConfig::default(),
-                &config,
-                !a.no_base,
-                evaluator.as_ref(),
-                &mut |n| bar.inc(n),
-            )?;
+            let bar = super::progress_bar(runs * planned_iterations(&config, generation.steps), "optimisation iterations");
+            let report =
+                control_eval::run(&generator, p, cases, seed, &generation, &config, !a.no_base, evaluator.as_ref(), &mut |n| bar.inc(n))?;
             bar.finish_and_clear();
             let label = |name: &str| if a.repeats > 1 { format!("{name} (repeat {r})") } else { name.to_string() };
             let mut add = |name: &str, s: &Summary| {
@@ -204,7 +214,7 @@ fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> 
             }
             add(&control_name, &report.controlled_summary);
             if let Some(b) = &report.base_summary {
-                add("base", b);
+                add(&base_name, b);
             }
             if let Some(t) = &report.shuffled_ground_truth {
                 let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
@@ -226,7 +236,11 @@ fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> 
     if let Some(path) = &a.markdown {
         maskcontrol_data::fsutil::write_text_atomic(path, &markdown_table(&rows))?;
     }
-    write_json(&io, &serde_json::json!({ "rows": rows, "reports": reports }))
+    let doc = serde_json::json!({ "rows": rows, "generation": generation, "reports": reports });
+    if let Some(path) = &a.plot {
+        super::plot::write_convergence(path, &super::plot::curves_of(path, &doc)?)?;
+    }
+    write_json(&io, &doc)
 }
 
 fn print_row(p: maskcontrol_pipeline::control_eval::Protocol, clips: usize, name: &str, s: &maskcontrol_pipeline::control_eval::Summary) {

@@ -6,6 +6,7 @@ pub mod export;
 pub mod generate;
 pub mod model;
 pub mod motion;
+pub mod plot;
 pub mod prepare;
 pub mod sampling;
 pub mod text;

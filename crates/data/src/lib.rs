@@ -13,6 +13,7 @@ pub mod humanml3d;
 pub mod jointmap;
 pub mod npy;
 pub mod picture;
+pub mod plot;
 pub mod prepare;
 pub mod viewer;
 

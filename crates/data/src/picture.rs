@@ -178,13 +178,17 @@ pub fn render(joints: &Joints, markers: &[Marker], width: usize, height: usize, 
 /// [`render`] to a PNG file (1200 x 700, six poses), written atomically.
 pub fn write_png(path: &Path, joints: &Joints, markers: &[Marker]) -> Result<()> {
     let (w, h) = (1200usize, 700usize);
-    let pixels = render(joints, markers, w, h, 6);
+    write_rgb_png(path, w, h, &render(joints, markers, w, h, 6))
+}
+
+/// 8-bit RGB pixels, row by row, to a PNG file, written atomically.
+pub(crate) fn write_rgb_png(path: &Path, w: usize, h: usize, pixels: &[u8]) -> Result<()> {
     let encode = |out: &mut dyn std::io::Write| -> std::io::Result<()> {
         let mut encoder = png::Encoder::new(out, w as u32, h as u32);
         encoder.set_color(png::ColorType::Rgb);
         encoder.set_depth(png::BitDepth::Eight);
         let mut writer = encoder.write_header().map_err(std::io::Error::other)?;
-        writer.write_image_data(&pixels).map_err(std::io::Error::other)
+        writer.write_image_data(pixels).map_err(std::io::Error::other)
     };
     write_atomic(path, encode)
 }
