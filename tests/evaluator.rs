@@ -123,6 +123,8 @@ fn plot_draws_the_committed_reports_and_refuses_a_broken_one() {
     let o = maskcontrol(&["plot", "convergence", path_str(&results.join("convergence-val.json")), "--out", path_str(&convergence)]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(png_size(&convergence), (2 * 720, 2 * 540 + 40), "error and share panels for pelvis and cross");
+    let o = maskcontrol(&["plot", "convergence", path_str(&results.join("convergence-lbfgs-val.json")), "--out", path_str(&convergence)]);
+    assert!(o.status.success(), "L-BFGS and AdamW curves together: {}", stderr(&o));
 
     let broken = dir.path().join("broken.json");
     std::fs::write(&broken, r#"{"rows": [{"name": "fast", "protocol": "pelvis"}]}"#).unwrap();

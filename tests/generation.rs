@@ -166,6 +166,10 @@ fn control_files_from_a_motion_and_bad_control_input() {
     let (o, _) = generate(&dense, "bad");
     assert_clean_failure(&o, "(frames, 22, 3)");
     assert!(stderr(&o).contains("dense.npy"));
+    // An AdamW rate for a schedule that runs only L-BFGS would be ignored: refused instead.
+    let o =
+        maskcontrol(&["generate", "--text", "a walk", "--control", path_str(&control), "--lr", "0.1", "--out", path_str(&dir.join("lr"))]);
+    assert_clean_failure(&o, "--final-optimizer adamw");
 }
 
 /// Generate with `control` and the given extra options; the report and the joints.

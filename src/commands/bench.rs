@@ -84,9 +84,8 @@ pub fn run(a: BenchArgs, backend: Option<Backend>) -> Result<()> {
     let generator = bench::random_generator(sizes, encoder, &device);
     let spinner = indicatif::ProgressBar::new_spinner();
     spinner.enable_steady_tick(std::time::Duration::from_millis(200));
-    let report = bench::bench(&generator, sizes, a.batch, a.runs, &ends, !a.no_regularizer, &mut |what| {
-        spinner.set_message(format!("timing {what}"))
-    })?;
+    let plan = bench::BenchPlan { sizes, batch: a.batch, runs: a.runs, ends, regularize: !a.no_regularizer };
+    let report = bench::bench(&generator, &plan, &mut |what| spinner.set_message(format!("timing {what}")))?;
     spinner.finish_and_clear();
     let peak = peak_memory_mb();
     println!("{:?} sizes, random weights, batch {}, {} timed runs each (median, min - max)", sizes, a.batch, a.runs);

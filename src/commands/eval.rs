@@ -7,7 +7,7 @@ use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_pipeline::{text_checks, Generator};
 
 use crate::backend::{self, Backend};
-use crate::commands::sampling::{planned_iterations, OptimizationArgs, SamplerArgs, SamplingArg};
+use crate::commands::sampling::{planned_iterations, steps_suffix, OptimizationArgs, SamplerArgs, SamplingArg};
 use crate::commands::vq::SplitArg;
 
 /// The settings of `eval control`.
@@ -168,11 +168,7 @@ fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> 
         anyhow::bail!("{}: the model folder has no Logits Regularizer and --preset is off: nothing to evaluate", model.display());
     }
     // Rows say what departs from the paper's sampler, so tables of several runs stay readable.
-    let steps = match generation.steps {
-        n if n == GenerationConfig::default().steps => String::new(),
-        1 => ", 1 step".to_string(),
-        n => format!(", {n} steps"),
-    };
+    let steps = steps_suffix(generation.steps);
     let control_name = match (generator.regularizer_joints().is_some(), config.is_off()) {
         (true, true) => "regularizer".to_string(),
         (true, false) => format!("regularizer + {}", a.optimization.name()),

@@ -8,6 +8,8 @@ use clap::Subcommand;
 use maskcontrol_data::plot::{Panel, Point, Series};
 use serde_json::Value;
 
+use crate::commands::sampling::steps_suffix;
+
 #[derive(Subcommand)]
 pub enum Plot {
     /// The paper's Figure 6: control error (Avg. Err.) and FID against seconds per sample, one
@@ -166,8 +168,17 @@ pub struct Curve {
     pub within_1cm: Vec<f64>,
 }
 
-fn schedule_name(final_iters: Option<u64>, lr: Option<f64>, lr_final: Option<f64>) -> String {
+/// A curve's name from its final-stage schedule: `N L-BFGS passes, step S, H pairs` when
+/// `lbfgs` holds L-BFGS settings, else `N @ lr A [-> B]` (AdamW).
+fn schedule_name(final_iters: Option<u64>, lr: Option<f64>, lr_final: Option<f64>, lbfgs: Option<&Value>) -> String {
     let iters = final_iters.map_or("?".to_string(), |n| n.to_string());
+    if let Some(l) = lbfgs.filter(|l| l.is_object()) {
+        let step = l.get("first_step").and_then(Value::as_f64).map(|v| (v * 1e6).round() / 1e6);
+        return match (step, l.get("history").and_then(Value::as_u64)) {
+            (Some(s), Some(h)) => format!("{iters} L-BFGS passes, step {s}, {h} pairs"),
+            _ => format!("{iters} L-BFGS passes"),
+        };
+    }
     match (lr, lr_final) {
         (Some(a), Some(b)) => format!("{iters} @ lr {a} -> {b}"),
         (Some(a), None) => format!("{iters} @ lr {a}"),
@@ -176,7 +187,7 @@ fn schedule_name(final_iters: Option<u64>, lr: Option<f64>, lr_final: Option<f64
 }
 
 /// The curves of an `eval control --json` report (`reports[].convergence`, repeats averaged), or of a collection
-/// (`runs[]` with protocol, final_iters, lr, lr_final, control_error, within_1cm per update).
+/// (`runs[]` with protocol, final_iters, lr, lr_final or lbfgs, control_error, within_1cm per update).
 pub fn curves_of(path: &Path, doc: &Value) -> Result<Vec<Curve>> {
     let numbers = |v: Option<&Value>| -> Option<Vec<f64>> { v?.as_array()?.iter().map(Value::as_f64).collect() };
     let text = |v: Option<&Value>| v.and_then(Value::as_str).unwrap_or("?").to_string();
@@ -190,6 +201,7 @@ pub fn curves_of(path: &Path, doc: &Value) -> Result<Vec<Curve>> {
                 r.get("final_iters").and_then(Value::as_u64),
                 r.get("lr").and_then(Value::as_f64),
                 r.get("lr_final").and_then(Value::as_f64),
+                r.get("lbfgs"),
             );
             let updates = (0..err.len()).map(|u| u as f64).collect();
             curves.push((Curve { protocol: text(r.get("protocol")), name, updates, control_error_m: err, within_1cm: within }, 1));
@@ -208,9 +220,10 @@ pub fn curves_of(path: &Path, doc: &Value) -> Result<Vec<Curve>> {
                 o.and_then(|o| o.get("final_iters")).and_then(Value::as_u64),
                 adam.and_then(|a| a.get("lr")).and_then(Value::as_f64).map(|v| (v * 1e6).round() / 1e6),
                 adam.and_then(|a| a.get("lr_final")).and_then(Value::as_f64).map(|v| (v * 1e6).round() / 1e6),
+                o.and_then(|o| o.get("lbfgs")),
             );
-            if let Some(steps) = doc.pointer("/generation/steps").and_then(Value::as_u64).filter(|s| *s != 10) {
-                name += &if steps == 1 { ", 1 step".to_string() } else { format!(", {steps} steps") };
+            if let Some(steps) = doc.pointer("/generation/steps").and_then(Value::as_u64) {
+                name += &steps_suffix(steps as usize);
             }
             let curve = Curve { protocol: text(r.get("protocol")), name, updates, control_error_m: err, within_1cm: within };
             add_repeat(&mut curves, curve);
@@ -326,6 +339,11 @@ mod tests {
             "control_error": [0.5, 0.2], "within_1cm": [0.0, 1.0] } ] });
         let d = curves_of(Path::new("b.json"), &runs).unwrap();
         assert_eq!(d[0].name, "1 @ lr 0.1 -> 0.01");
+        let mut lbfgs = report.clone();
+        lbfgs["reports"][0]["optimization"]["lbfgs"] = serde_json::json!({ "first_step": 0.2f32, "history": 20 });
+        lbfgs["generation"] = serde_json::json!({ "steps": 10 });
+        let l = curves_of(Path::new("l.json"), &lbfgs).unwrap();
+        assert_eq!(l[0].name, "2 L-BFGS passes, step 0.2, 20 pairs", "the default steps add nothing");
         let panels = convergence_panels(&[c, d].concat()).unwrap();
         assert_eq!(panels.len(), 4, "error and share panels for each of two protocols");
         assert_eq!(panels[0].series[0].points[2], Point::new(2.0, 1.0));

@@ -78,14 +78,14 @@ impl SamplerArgs {
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum PresetArg {
-    /// 20 iterations on the final latent at lr 0.5: about what paper-fast reaches, with a fifth of its passes.
+    /// 10 L-BFGS passes on the final latent: what paper-fast's 100 AdamW iterations reach.
     Fast,
-    /// 250 iterations on the final latent at lr 0.1: accurate-level precision on targets near what the text
-    /// gives, in a sixth of accurate's passes; requests far from it (a circle) need accurate.
+    /// 40 L-BFGS passes: accurate-level precision (under 1 cm) on targets near what the text gives.
     Balanced,
-    /// 600 iterations on the final latent (= paper-medium).
+    /// 80 L-BFGS passes: what paper-medium's 600 AdamW iterations reach.
     Medium,
-    /// 100 iterations after each unmasking step, then 600 on the final latent (= paper-accurate).
+    /// 250 L-BFGS passes: every target within 1 cm also on requests far from the text (a 1.5 m
+    /// circle, a hand above the head), in a sixth of paper-accurate's passes.
     Accurate,
     /// The paper's fast: 100 iterations on the final latent.
     PaperFast,
@@ -123,17 +123,29 @@ pub struct OptimizationArgs {
     /// Iterations on the final latent [default: the preset's].
     #[arg(long)]
     pub final_iters: Option<usize>,
-    /// AdamW learning rate of both stages [default: the preset's; the paper's is 0.06].
+    /// AdamW learning rate (the per-step stage, and the final one unless it runs L-BFGS)
+    /// [default: 0.06, the paper's].
     #[arg(long)]
     pub lr: Option<f64>,
-    /// Let the rate fall geometrically over each stage to this value [default: the preset's;
-    /// the paper keeps the rate constant].
+    /// Let the AdamW rate fall geometrically over each stage to this value [default: none; the
+    /// paper keeps the rate constant].
     #[arg(long)]
     pub lr_final: Option<f64>,
     /// A motion stops optimising once every target is within this many metres and its
     /// obstacle and floor terms are zero (0: always run every iteration, as the reference).
     #[arg(long, default_value_t = 0.001)]
     pub tolerance: f64,
+    /// Optimiser of the final latent: the reference's AdamW, or L-BFGS (a quasi-Newton method
+    /// with a backtracking line search; --final-iters then counts its decoder passes) [default:
+    /// the preset's].
+    #[arg(long, value_enum)]
+    pub final_optimizer: Option<FinalOptimizerArg>,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FinalOptimizerArg {
+    Adamw,
+    Lbfgs,
 }
 
 impl OptimizationArgs {
@@ -150,6 +162,18 @@ impl OptimizationArgs {
         c.final_iters = self.final_iters.unwrap_or(c.final_iters);
         c.adam.lr = self.lr.unwrap_or(c.adam.lr);
         c.adam.lr_final = self.lr_final.or(c.adam.lr_final);
+        match self.final_optimizer {
+            Some(FinalOptimizerArg::Adamw) => c.lbfgs = None,
+            Some(FinalOptimizerArg::Lbfgs) => c.lbfgs = Some(c.lbfgs.unwrap_or_default()),
+            None => {}
+        }
+        if (self.lr.is_some() || self.lr_final.is_some()) && c.step_iters == 0 && c.lbfgs.is_some() {
+            bail!(
+                "--lr and --lr-final set AdamW's rate, and --preset {} runs only L-BFGS (on the final latent): \
+                 add --final-optimizer adamw, or --step-iters N for AdamW after each unmasking step",
+                self.name()
+            );
+        }
 
         c.tolerance = (self.tolerance > 0.0).then_some(self.tolerance);
         Ok(c)
@@ -157,6 +181,16 @@ impl OptimizationArgs {
 
     pub fn name(&self) -> &'static str {
         self.preset.preset().map_or("off", Preset::name)
+    }
+}
+
+/// What a row or curve name adds for a number of unmasking steps other than the sampler's
+/// default (`, 1 step`, `, 4 steps`), so tables of several runs stay readable.
+pub fn steps_suffix(steps: usize) -> String {
+    match steps {
+        n if n == GenerationConfig::default().steps => String::new(),
+        1 => ", 1 step".to_string(),
+        n => format!(", {n} steps"),
     }
 }
 

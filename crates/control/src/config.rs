@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::LbfgsSettings;
+
 /// AdamW as MaskControl runs it for the logits and the latent (reference §6.2: lr 0.06, betas
 /// (0.5, 0.9), weight decay 1e-6; epsilon 1e-8 is PyTorch's default, Burn's is 1e-5).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -34,24 +36,25 @@ impl AdamSettings {
 }
 
 /// How much optimisation to run. The `paper-*` presets are the paper's three schedules
-/// (appendix A.6, Table 8), and `medium` and `accurate` keep them under their old names;
-/// `fast` and `balanced` are cheaper schedules chosen on the validation split (RESULTS.md,
-/// "Fewer decoder passes"): `fast` reaches about what `paper-fast` reaches with a fifth of its
-/// passes, `balanced` reaches accurate-level precision on the evaluation protocol (targets from
-/// a clip's own motion) with a sixth of `accurate`'s, but not on requests far from what the text
-/// gives (a circle), where the per-step optimisation of `accurate` is what works.
+/// (appendix A.6, Table 8: AdamW per step and on the final latent). The others optimise only
+/// the final latent, by L-BFGS, with pass budgets chosen on the validation split (RESULTS.md,
+/// "L-BFGS on the final latent"): `fast` reaches what `paper-fast` reaches, `balanced`
+/// accurate-level precision on the evaluation protocol (targets from a clip's own motion),
+/// `medium` what `paper-medium` reaches, and `accurate` every target within 1 cm on requests
+/// far from what the text gives (circles, a hand above the head), in a fifth of
+/// `paper-accurate`'s passes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Preset {
-    /// `FAST_FINAL_ITERS` iterations on the final latent at a high rate.
+    /// `FAST_PASSES` L-BFGS passes on the final latent.
     Fast,
-    /// `BALANCED_FINAL_ITERS` iterations on the final latent, none per step.
+    /// `BALANCED_PASSES` L-BFGS passes on the final latent.
     Balanced,
-    /// No per-step optimisation, 600 on the final latent (= `paper-medium`).
+    /// `MEDIUM_PASSES` L-BFGS passes on the final latent.
     Medium,
-    /// 100 iterations after each unmasking step, 600 on the final latent (= `paper-accurate`).
+    /// `ACCURATE_PASSES` L-BFGS passes on the final latent.
     Accurate,
-    /// The paper's fast: no per-step optimisation, 100 iterations on the final latent.
+    /// The paper's fast: no per-step optimisation, 100 AdamW iterations on the final latent.
     PaperFast,
     /// The paper's medium: no per-step optimisation, 600 on the final latent.
     PaperMedium,
@@ -59,15 +62,19 @@ pub enum Preset {
     PaperAccurate,
 }
 
-/// `fast`'s final-latent budget and rate: the fewest iterations at which the validation split
-/// reached what `paper-fast`'s 100 at 0.06 reach (Avg. Err. and Traj. Err., pelvis and cross).
-pub const FAST_FINAL_ITERS: usize = 20;
-const FAST_LR: f64 = 0.5;
-/// `balanced`'s final-latent budget and rate: the fewest iterations found to reach
-/// accurate-level precision (Traj. and Loc. Err. 0, Avg. Err. under 1 cm, pelvis and cross) on
-/// the validation split; the paper's 0.06 needs 300, falling rates did worse.
-pub const BALANCED_FINAL_ITERS: usize = 250;
-const BALANCED_LR: f64 = 0.1;
+/// The fewest passes at which the validation split reached `paper-fast`'s Avg. and Traj. Err.
+/// (pelvis and cross).
+pub const FAST_PASSES: usize = 10;
+/// Accurate-level precision on the validation split (Traj. and Loc. Err. 0, Avg. Err. under
+/// 1 cm, pelvis and cross) from 37 passes; rounded up.
+pub const BALANCED_PASSES: usize = 40;
+/// The validation split reached `paper-medium`'s Avg. Err. (pelvis and cross) from 68 passes;
+/// rounded up.
+pub const MEDIUM_PASSES: usize = 80;
+/// Every target within 1 cm on the far requests of RESULTS.md (a 1.5 m circle, a hand above
+/// the head while walking), but for a sharp zigzag, which needs the reference's objective
+/// (bone weight 0) and 600; and within 17 s at the paper's sizes on 2 cores (issue 18's bar).
+pub const ACCURATE_PASSES: usize = 250;
 
 impl Preset {
     pub const ALL: [Preset; 7] =
@@ -92,22 +99,22 @@ impl Preset {
     /// `(iterations after each unmasking step, iterations on the final latent)`.
     pub fn schedule(self) -> (usize, usize) {
         match self {
-            Preset::Fast => (0, FAST_FINAL_ITERS),
-            Preset::Balanced => (0, BALANCED_FINAL_ITERS),
+            Preset::Fast => (0, FAST_PASSES),
+            Preset::Balanced => (0, BALANCED_PASSES),
+            Preset::Medium => (0, MEDIUM_PASSES),
+            Preset::Accurate => (0, ACCURATE_PASSES),
             Preset::PaperFast => (0, 100),
-            Preset::Medium | Preset::PaperMedium => (0, 600),
-            Preset::Accurate | Preset::PaperAccurate => (100, 600),
+            Preset::PaperMedium => (0, 600),
+            Preset::PaperAccurate => (100, 600),
         }
     }
 
-    /// The optimiser: the reference's for the paper's schedules; higher rates for the shorter ones.
-    pub fn adam(self) -> AdamSettings {
-        let lr = match self {
-            Preset::Fast => FAST_LR,
-            Preset::Balanced => BALANCED_LR,
-            _ => return AdamSettings::default(),
-        };
-        AdamSettings { lr, ..AdamSettings::default() }
+    /// L-BFGS for the final latent, or `None` for the paper's AdamW.
+    pub fn lbfgs(self) -> Option<LbfgsSettings> {
+        match self {
+            Preset::PaperFast | Preset::PaperMedium | Preset::PaperAccurate => None,
+            _ => Some(LbfgsSettings::default()),
+        }
     }
 }
 
@@ -123,17 +130,21 @@ pub struct OptimizationConfig {
     /// A sample stops once every target is within this distance (metres) and its other terms
     /// are zero; `None` always runs every iteration (the reference's behaviour).
     pub tolerance: Option<f64>,
+    /// With settings, the final latent is optimised by L-BFGS instead of AdamW (`adam` then
+    /// applies to the per-step stage only) and `final_iters` counts its decoder passes.
+    #[serde(default)]
+    pub lbfgs: Option<LbfgsSettings>,
 }
 
 impl OptimizationConfig {
     /// No optimisation at all (the regularizer or the base alone).
     pub fn off() -> Self {
-        Self { step_iters: 0, final_iters: 0, adam: AdamSettings::default(), temperature: 1.0, tolerance: Some(1e-3) }
+        Self { step_iters: 0, final_iters: 0, adam: AdamSettings::default(), temperature: 1.0, tolerance: Some(1e-3), lbfgs: None }
     }
 
     pub fn preset(preset: Preset) -> Self {
         let (step_iters, final_iters) = preset.schedule();
-        Self { step_iters, final_iters, adam: preset.adam(), ..Self::off() }
+        Self { step_iters, final_iters, lbfgs: preset.lbfgs(), ..Self::off() }
     }
 
     pub fn is_off(&self) -> bool {
@@ -163,7 +174,13 @@ mod tests {
         assert_eq!(Preset::PaperFast.schedule(), (0, 100));
         assert_eq!(Preset::PaperMedium.schedule(), (0, 600));
         assert_eq!(Preset::PaperAccurate.schedule(), (100, 600));
-        assert_eq!((Preset::Accurate.schedule(), Preset::Accurate.adam()), (Preset::PaperAccurate.schedule(), AdamSettings::default()));
-        assert_eq!(OptimizationConfig::preset(Preset::PaperAccurate).adam, AdamSettings::default());
+        for p in [Preset::PaperFast, Preset::PaperMedium, Preset::PaperAccurate] {
+            let c = OptimizationConfig::preset(p);
+            assert_eq!((c.adam, c.lbfgs), (AdamSettings::default(), None), "{}: the reference's AdamW", p.name());
+        }
+        for p in [Preset::Fast, Preset::Balanced, Preset::Medium, Preset::Accurate] {
+            let c = OptimizationConfig::preset(p);
+            assert!(c.lbfgs.is_some() && c.step_iters == 0, "{}: L-BFGS on the final latent only", p.name());
+        }
     }
 }

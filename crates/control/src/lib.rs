@@ -12,15 +12,20 @@
 //!   residual codes ([`optimize_latent`], §6.3).
 //!
 //! Both minimise an [`Objective`]: the per-sample normalised masked MSE to the targets of §6.1
-//! (any of the 22 joints), plus optional obstacle and floor terms (§6.5), each weighted. Every
-//! iteration uses a fresh-state AdamW with lr 0.06, betas (0.5, 0.9), epsilon 1e-8 and weight
-//! decay 1e-6 (§6.2, §9 item 6); a sample stops when every target is within the tolerance and
-//! the other terms are zero, so its result does not depend on the batch it ran in.
+//! (any of the 22 joints), plus optional obstacle and floor terms (§6.5) and a bone-length
+//! term, each weighted. The reference runs a fresh-state AdamW at every stage (lr 0.06, betas
+//! (0.5, 0.9), epsilon 1e-8, weight decay 1e-6; §6.2, §9 item 6), kept in the `paper-*`
+//! presets; the others run L-BFGS on the final latent ([`LbfgsSettings`]), which reaches the
+//! paper's precision in a fifth to a tenth of the decoder passes. A sample stops when every target
+//! is within the tolerance and the other terms are zero, so its result does not depend on the
+//! batch it ran in.
 
 mod config;
+mod lbfgs;
 mod objective;
 mod optimize;
 
 pub use config::{AdamSettings, OptimizationConfig, Preset};
+pub use lbfgs::LbfgsSettings;
 pub use objective::{Objective, Sphere, TermValues, Weights};
 pub use optimize::{optimize_latent, ErrorTrace, LogitsOptimization, Progress, StageReport};

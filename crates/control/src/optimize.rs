@@ -10,6 +10,7 @@ use maskcontrol_mmm::SampleRngs;
 use maskcontrol_rvq::DifferentiableExpectation;
 use serde::Serialize;
 
+use crate::lbfgs::minimize_lbfgs;
 use crate::objective::{Objective, TermValues};
 use crate::{AdamSettings, OptimizationConfig};
 
@@ -39,7 +40,7 @@ pub struct ErrorTrace {
 }
 
 impl ErrorTrace {
-    fn push(&mut self, terms: &TermValues) {
+    pub(crate) fn push(&mut self, terms: &TermValues) {
         self.mean_m.push(terms.mean_target_m as f32);
         self.worst_m.push(terms.worst_target_m as f32);
     }
@@ -57,7 +58,7 @@ fn adamw(s: &AdamSettings) -> burn::optim::AdamW {
 }
 
 /// Whether a sample has met its goals: every target within `tolerance` and no penalty left.
-fn met(terms: &TermValues, tolerance: Option<f64>) -> bool {
+pub(crate) fn met(terms: &TermValues, tolerance: Option<f64>) -> bool {
     tolerance.is_some_and(|tol| terms.worst_target_m <= tol && terms.obstacles <= 1e-7 && terms.floor <= 1e-7)
 }
 
@@ -126,7 +127,8 @@ fn minimize<const D: usize>(
 
 /// Optimise the continuous latent `[b, n, code_dim]` (the expectation of the last logits plus
 /// the residual codes) so that its decoded joints meet `objective` (reference §6.3: decoded
-/// directly, no softmax or noise any more).
+/// directly, no softmax or noise any more): by AdamW as the reference, or by L-BFGS when
+/// `config.lbfgs` says so (`final_iters` then counts decoder passes).
 pub fn optimize_latent(
     des: &DifferentiableExpectation,
     latent: Tensor<3>,
@@ -134,7 +136,10 @@ pub fn optimize_latent(
     config: &OptimizationConfig,
     progress: Progress,
 ) -> (Tensor<3>, StageReport) {
-    minimize(latent, config.final_iters, config, objective, |x, _| des.joints(x), progress)
+    match &config.lbfgs {
+        Some(settings) => minimize_lbfgs(latent, config.final_iters, config, settings, objective, |x| des.joints(x), progress),
+        None => minimize(latent, config.final_iters, config, objective, |x, _| des.joints(x), progress),
+    }
 }
 
 /// The per-step logits optimisation as a hook of the unmasking loop (reference §6.2): after
@@ -236,16 +241,23 @@ mod tests {
         (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f32>().sqrt()
     }
 
+    /// A pelvis target at frame 20 of 32, away from where the random start puts it.
+    const GOAL: [f32; 3] = [0.4, 1.1, -0.3];
+
+    fn single_target(device: &Device) -> (DifferentiableExpectation, Objective, Tensor<3>) {
+        device.seed(3);
+        let des = des(device);
+        let frames = 32;
+        let objective = reference(targets(1, frames, &[(0, 20, 0, GOAL)], device), vec![frames]);
+        (des, objective, latent(1, 8, device))
+    }
+
     #[test]
     fn the_final_latent_optimisation_reaches_a_single_target() {
         let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
         let device = Device::flex();
-        device.seed(3);
-        let des = des(&device);
-        let (n, frames) = (8, 32);
-        let goal = [0.4, 1.1, -0.3];
-        let objective = reference(targets(1, frames, &[(0, 20, 0, goal)], &device), vec![frames]);
-        let start = latent(1, n, &device);
+        let (des, objective, start) = single_target(&device);
+        let goal = GOAL;
         let before = distance(joint(&des.joints(start.clone()), 0, 20, 0), goal);
         let config = OptimizationConfig { final_iters: 400, ..OptimizationConfig::preset(Preset::PaperMedium) };
         let mut calls = 0u64;
@@ -264,6 +276,7 @@ mod tests {
         assert_eq!(trace.at(10_000), trace.at(report.iterations[0]));
     }
 
+    /// With AdamW and with L-BFGS: a sample's result does not depend on its batch.
     #[test]
     fn a_sample_optimises_the_same_alone_and_in_a_batch() {
         let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -273,13 +286,48 @@ mod tests {
         let (n, frames) = (8, 32);
         let start = latent(2, n, &device);
         let both = targets(2, frames, &[(0, 10, 0, [0.3, 1.0, 0.2]), (1, 25, 15, [0.0, 2.5, 1.0])], &device);
-        let config = OptimizationConfig { final_iters: 60, ..OptimizationConfig::preset(Preset::PaperFast) };
-        let (batch, report) = optimize_latent(&des, start.clone(), &reference(both, vec![frames; 2]), &config, &mut |_| {});
-        let alone_targets = targets(1, frames, &[(0, 10, 0, [0.3, 1.0, 0.2])], &device);
-        let (alone, _) =
-            optimize_latent(&des, start.slice([0..1, 0..n, 0..16]), &reference(alone_targets, vec![frames]), &config, &mut |_| {});
-        let diff = (batch.slice([0..1, 0..n, 0..16]) - alone).abs().max().into_scalar::<f32>();
-        assert!(diff < 1e-4, "sample 0 differs by {diff} between batch and alone (iterations {:?})", report.iterations);
+        let adam = OptimizationConfig { final_iters: 60, ..OptimizationConfig::preset(Preset::PaperFast) };
+        let lbfgs = OptimizationConfig { final_iters: 40, tolerance: None, lbfgs: Some(crate::LbfgsSettings::default()), ..adam };
+        for config in [adam, lbfgs] {
+            let (batch, report) = optimize_latent(&des, start.clone(), &reference(both.clone(), vec![frames; 2]), &config, &mut |_| {});
+            let alone_targets = targets(1, frames, &[(0, 10, 0, [0.3, 1.0, 0.2])], &device);
+            let (alone, _) = optimize_latent(
+                &des,
+                start.clone().slice([0..1, 0..n, 0..16]),
+                &reference(alone_targets, vec![frames]),
+                &config,
+                &mut |_| {},
+            );
+            let diff = (batch.slice([0..1, 0..n, 0..16]) - alone).abs().max().into_scalar::<f32>();
+            assert!(
+                diff < 1e-4,
+                "sample 0 differs by {diff} between batch and alone ({:?}, iterations {:?})",
+                config.lbfgs,
+                report.iterations
+            );
+        }
+    }
+
+    /// L-BFGS meets the same single target within the tolerance, in fewer decoder passes than
+    /// AdamW at the reference's rate needs, and its report counts the passes it ran.
+    #[test]
+    fn lbfgs_reaches_a_single_target_in_fewer_passes_than_adamw() {
+        let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+        let device = Device::flex();
+        let (des, objective, start) = single_target(&device);
+        let goal = GOAL;
+        let adam = OptimizationConfig { final_iters: 400, ..OptimizationConfig::preset(Preset::PaperMedium) };
+        let lbfgs = OptimizationConfig { lbfgs: Some(crate::LbfgsSettings::default()), ..adam };
+        let (_, by_adam) = optimize_latent(&des, start.clone(), &objective, &adam, &mut |_| {});
+        let mut calls = 0u64;
+        let (x, report) = optimize_latent(&des, start, &objective, &lbfgs, &mut |k| calls += k);
+        let after = distance(joint(&des.joints(x), 0, 20, 0), goal);
+        assert!(after <= 1e-3 + 1e-5, "L-BFGS reached {after} m");
+        assert!((report.terms[0].worst_target_m - after as f64).abs() < 1e-4, "the report's terms are the returned latent's");
+        let (passes, adam_passes) = (report.iterations[0], by_adam.iterations[0]);
+        assert!(passes < adam_passes, "L-BFGS {passes} passes, AdamW {adam_passes}");
+        assert_eq!(report.traces[0].mean_m.len(), passes, "one trace entry per pass");
+        assert_eq!(calls, 400, "the progress callback hears of the whole budget");
     }
 
     #[test]

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use burn::prelude::*;
 use burn::tensor::Distribution;
-use maskcontrol_control::{optimize_latent, Objective, OptimizationConfig, Preset, Weights};
+use maskcontrol_control::{optimize_latent, LbfgsSettings, Objective, OptimizationConfig, Preset, Weights};
 use maskcontrol_mmm::generate::{padding_mask, GenerationConfig, MaskedModel, StepInput};
 use maskcontrol_mmm::{MaskTransformerConfig, ResidualTransformerConfig};
 use maskcontrol_regularizer::{ControlBranch, LogitsRegularizerConfig, CONTROL_JOINTS};
@@ -141,18 +141,24 @@ impl Run {
     }
 }
 
-/// Time the parts at `batch` (`runs` each) and the chosen end-to-end runs, the presets with
-/// the regularizer when `regularize`; `progress` hears the name of each measurement as it starts.
-#[allow(clippy::too_many_arguments)]
-pub fn bench(
-    generator: &Generator,
-    sizes: Sizes,
-    batch: usize,
-    runs: usize,
-    ends: &[Run],
-    regularize: bool,
-    progress: &mut dyn FnMut(&str),
-) -> Result<BenchReport> {
+/// What `bench` measures.
+#[derive(Clone, Debug)]
+pub struct BenchPlan {
+    /// The sizes `generator` was built at (for the report).
+    pub sizes: Sizes,
+    pub batch: usize,
+    /// Timed runs of each measurement (after a warm-up).
+    pub runs: usize,
+    /// The end-to-end runs.
+    pub ends: Vec<Run>,
+    /// Whether the presets run with the regularizer.
+    pub regularize: bool,
+}
+
+/// Time the parts at `plan.batch` (`plan.runs` each) and the chosen end-to-end runs;
+/// `progress` hears the name of each measurement as it starts.
+pub fn bench(generator: &Generator, plan: &BenchPlan, progress: &mut dyn FnMut(&str)) -> Result<BenchReport> {
+    let BenchPlan { sizes, batch, runs, ref ends, regularize } = *plan;
     let device = generator.device().clone();
     let config = GenerationConfig::default();
     let texts = vec![PROMPT; batch];
@@ -218,11 +224,10 @@ pub fn bench(
         weights: vec![Weights::default(); batch],
         lengths: vec![FRAMES; batch],
     };
-    // One iteration (decoder forward, loss, backward to the latent, AdamW step): the stage
-    // with ten iterations less the median stage with none (which still decodes and scores its
-    // result once), divided by ten.
+    // One iteration (decoder forward, loss, backward to the latent, AdamW step; or one
+    // L-BFGS pass, the same with the host-side step): the stage with ten iterations less the
+    // median stage with none (which still decodes and scores its result once), divided by ten.
     const ITERATIONS: usize = 10;
-    let stage = |iterations: usize| OptimizationConfig { final_iters: iterations, tolerance: None, ..OptimizationConfig::off() };
     let (start, objective) = (&latent, &objective);
     let lo = |config: OptimizationConfig| {
         move || -> Result<()> {
@@ -230,15 +235,14 @@ pub fn bench(
             Ok(())
         }
     };
-    progress("logits_optimization_iteration");
-    let empty = time(runs, lo(stage(0)))?;
-    let full = time(runs, lo(stage(ITERATIONS)))?;
-    let n = ITERATIONS as f64;
-    let per = |t: f64| ((t - empty.median) / n).max(0.0);
-    parts.push((
-        "logits_optimization_iteration".to_string(),
-        Timing { median: per(full.median), min: per(full.min), max: per(full.max), runs: full.runs },
-    ));
+    for (name, lbfgs) in [("logits_optimization_iteration", None), ("lbfgs_pass", Some(LbfgsSettings::default()))] {
+        progress(name);
+        let stage = |iterations: usize| OptimizationConfig { final_iters: iterations, tolerance: None, lbfgs, ..OptimizationConfig::off() };
+        let empty = time(runs, lo(stage(0)))?;
+        let full = time(runs, lo(stage(ITERATIONS)))?;
+        let per = |t: f64| ((t - empty.median) / ITERATIONS as f64).max(0.0);
+        parts.push((name.to_string(), Timing { median: per(full.median), min: per(full.min), max: per(full.max), runs: full.runs }));
+    }
     let requests: Vec<Request> = (0..batch).map(|k| Request { text: PROMPT.into(), frames: FRAMES, seed: k as u64 }).collect();
     let mut presets = Vec::new();
     for run in ends {

@@ -391,6 +391,22 @@ mod tests {
         ControlInput::from_json(text, "c.json").unwrap_err().to_string()
     }
 
+    /// The README and RESULTS.md run these: each must stay a valid control file with a text.
+    #[test]
+    fn every_example_control_file_reads() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/control");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "json") {
+                let c = ControlInput::read(&path).unwrap_or_else(|e| panic!("{e}"));
+                assert!(!c.targets.is_empty() && c.text.is_some(), "{}: targets and a text", path.display());
+                n += 1;
+            }
+        }
+        assert!(n >= 7, "the examples: {n}");
+    }
+
     #[test]
     fn reads_both_target_forms_and_round_trips() {
         let text = r#"{"version": 1, "length": 196, "text": "a person waves",
