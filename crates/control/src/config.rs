@@ -41,7 +41,7 @@ impl AdamSettings {
 /// "L-BFGS on the final latent"): `fast` reaches what `paper-fast` reaches, `balanced`
 /// accurate-level precision on the evaluation protocol (targets from a clip's own motion),
 /// `medium` what `paper-medium` reaches, and `accurate` every target within 1 cm on requests
-/// far from what the text gives (circles, a hand above the head), in a fifth of
+/// far from what the text gives (circles, a hand above the head), in a sixth of
 /// `paper-accurate`'s passes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
