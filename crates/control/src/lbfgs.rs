@@ -21,8 +21,8 @@ use burn::prelude::*;
 use burn::tensor::TensorData;
 use serde::{Deserialize, Serialize};
 
-use crate::objective::{Objective, TermValues};
-use crate::optimize::{met, ErrorTrace, Progress, StageReport};
+use crate::objective::{host, Objective, TermValues};
+use crate::optimize::{met, ErrorTrace, Evaluated, Progress, StageReport};
 use crate::OptimizationConfig;
 
 /// Limited-memory BFGS with a backtracking (Armijo) line search. The defaults were chosen on
@@ -212,7 +212,7 @@ pub(crate) fn minimize_lbfgs(
     config: &OptimizationConfig,
     settings: &LbfgsSettings,
     objective: &Objective,
-    decode: impl Fn(Tensor<3>) -> Tensor<4>,
+    pass: impl Fn(Tensor<3>) -> Evaluated<3>,
     progress: Progress,
 ) -> (Tensor<3>, StageReport) {
     let clock = Instant::now();
@@ -221,18 +221,14 @@ pub(crate) fn minimize_lbfgs(
     let start = start.inner().detach();
     let device = start.device();
     if passes == 0 {
-        let terms = objective.evaluate(decode(start.clone())).terms;
+        let terms = pass(start.clone()).terms;
         return (start, StageReport { iterations: vec![0; b], terms, seconds: clock.elapsed().as_secs_f64(), traces: vec![] });
     }
     let evaluate = |x: Vec<f32>| -> (Vec<f32>, Vec<f32>, Vec<TermValues>) {
-        let leaf = Tensor::<3>::from_data(TensorData::new(x, dims), &device).autodiff().require_grad();
-        let evaluation = objective.evaluate(decode(leaf.clone()));
-        let f = evaluation.loss.clone().detach().into_data().convert::<f32>().try_to_vec::<f32>().expect("floats");
-        let grads = evaluation.loss.sum().backward();
-        let g = leaf.grad(&grads).expect("the objective depends on the latent");
-        (f, g.into_data().convert::<f32>().try_to_vec::<f32>().expect("floats"), evaluation.terms)
+        let evaluated = pass(Tensor::<3>::from_data(TensorData::new(x, dims), &device));
+        (evaluated.losses, host(evaluated.gradient), evaluated.terms)
     };
-    let x0 = start.into_data().convert::<f32>().try_to_vec::<f32>().expect("floats");
+    let x0 = host(start);
     let (f, g, terms) = evaluate(x0.clone());
     let has_targets = objective.has_targets();
     let per = n * d;

@@ -7,6 +7,11 @@ use maskcontrol_motion::skeleton::{HUMANML3D_BONE_LENGTHS, LEFT_FOOT_JOINTS, NUM
 use maskcontrol_regularizer::ControlTargets;
 use serde::{Deserialize, Serialize};
 
+/// A tensor's values on the host.
+pub(crate) fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.detach().into_data().convert::<f32>().try_to_vec::<f32>().expect("floats")
+}
+
 /// A sphere the chosen joints stay outside (reference §6.5's obstacles).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Sphere {
@@ -192,7 +197,6 @@ impl Objective {
             + obstacles.clone() * weight(|w| w.obstacles)
             + floor.clone() * weight(|w| w.floor)
             + bones.clone() * weight(|w| w.bones);
-        let host = |t: Tensor<1>| t.detach().into_data().convert::<f32>().try_to_vec::<f32>().expect("floats");
         let (t, o, fl, bo) = (host(targets), host(obstacles), host(floor), host(bones));
         let (w, m) = (host(worst), host(mean));
         let terms = (0..b)

@@ -11,7 +11,7 @@ use maskcontrol_rvq::DifferentiableExpectation;
 use serde::Serialize;
 
 use crate::lbfgs::minimize_lbfgs;
-use crate::objective::{Objective, TermValues};
+use crate::objective::{host, Objective, TermValues};
 use crate::{AdamSettings, OptimizationConfig};
 
 /// Told how many iterations just ran (over the batch), for a progress bar.
@@ -62,15 +62,35 @@ pub(crate) fn met(terms: &TermValues, tolerance: Option<f64>) -> bool {
     tolerance.is_some_and(|tol| terms.worst_target_m <= tol && terms.obstacles <= 1e-7 && terms.floor <= 1e-7)
 }
 
-/// Minimise `objective(decode(x, iteration))` over `start` `[b, ...]` with a fresh AdamW.
-/// Each sample stops on its own once it meets the tolerance (its values are kept as they are
-/// from then on), so a sample's result does not depend on the others of its batch.
+/// What one decoder pass gives the optimisers: each sample's loss and terms, and the gradient
+/// of the summed loss with respect to the optimised tensor (inner device).
+pub(crate) struct Evaluated<const D: usize> {
+    pub losses: Vec<f32>,
+    pub terms: Vec<TermValues>,
+    pub gradient: Tensor<D>,
+}
+
+/// The objective at the latent `x` and its gradient. Summed, not averaged, over the batch: each
+/// sample's gradient is its own. The decoder's backward is the hand-written one
+/// ([`DifferentiableExpectation::latent_gradient`]); autodiff runs only from the features on.
+pub(crate) fn latent_pass(des: &DifferentiableExpectation, objective: &Objective, x: Tensor<3>) -> Evaluated<3> {
+    let taped = des.taped_joints(x);
+    let evaluation = objective.evaluate(taped.joints.clone());
+    let losses = host(evaluation.loss.clone());
+    let gradient = des.latent_gradient(taped, evaluation.loss.sum());
+    Evaluated { losses, terms: evaluation.terms, gradient }
+}
+
+/// Minimise the objective over `start` `[b, ...]` with a fresh AdamW; `pass(x, iteration)`
+/// evaluates it and its gradient at `x`. Each sample stops on its own once it meets the
+/// tolerance (its values are kept as they are from then on), so a sample's result does not
+/// depend on the others of its batch.
 fn minimize<const D: usize>(
     start: Tensor<D>,
     iterations: usize,
     config: &OptimizationConfig,
     objective: &Objective,
-    mut decode: impl FnMut(Tensor<D>, usize) -> Tensor<4>,
+    mut pass: impl FnMut(Tensor<D>, usize) -> Evaluated<D>,
     progress: Progress,
 ) -> (Tensor<D>, StageReport) {
     let clock = Instant::now();
@@ -85,21 +105,17 @@ fn minimize<const D: usize>(
     let mut last_terms = None;
     let mut traces = vec![ErrorTrace::default(); b];
     for it in 0..iterations {
-        let leaf = x.clone().autodiff().require_grad();
-        let evaluation = objective.evaluate(decode(leaf.clone(), it));
-        for (k, terms) in evaluation.terms.iter().enumerate() {
+        let evaluated = pass(x.clone(), it);
+        for (k, terms) in evaluated.terms.iter().enumerate() {
             done[k] |= met(terms, config.tolerance);
             traces[k].push(terms);
         }
-        last_terms = Some(evaluation.terms.clone());
+        last_terms = Some(evaluated.terms);
         if done.iter().all(|d| *d) {
             progress((iterations - it) as u64);
             break;
         }
-        // Summed, not averaged, over the batch: each sample's gradient is its own.
-        let grads = evaluation.loss.sum().backward();
-        let grad = leaf.grad(&grads).expect("the objective depends on the optimised tensor");
-        let (next, s) = optimizer.step(config.adam.lr_at(it, iterations), leaf.inner(), grad, state);
+        let (next, s) = optimizer.step(config.adam.lr_at(it, iterations), x.clone(), evaluated.gradient, state);
         state = s;
         let frozen = Tensor::<1, Bool>::from_data(burn::tensor::TensorData::new(done.clone(), [b]), &device);
         let mut shape = [1usize; D];
@@ -115,7 +131,7 @@ fn minimize<const D: usize>(
     let stopped_early = done.iter().all(|d| *d);
     let terms = match last_terms {
         Some(terms) if ran.iter().all(|r| *r == 0) => terms,
-        _ => objective.evaluate(decode(x.clone(), iterations)).terms,
+        _ => pass(x.clone(), iterations).terms,
     };
     if !stopped_early {
         for (trace, t) in traces.iter_mut().zip(&terms) {
@@ -137,8 +153,10 @@ pub fn optimize_latent(
     progress: Progress,
 ) -> (Tensor<3>, StageReport) {
     match &config.lbfgs {
-        Some(settings) => minimize_lbfgs(latent, config.final_iters, config, settings, objective, |x| des.joints(x), progress),
-        None => minimize(latent, config.final_iters, config, objective, |x, _| des.joints(x), progress),
+        Some(settings) => {
+            minimize_lbfgs(latent, config.final_iters, config, settings, objective, |x| latent_pass(des, objective, x), progress)
+        }
+        None => minimize(latent, config.final_iters, config, objective, |x, _| latent_pass(des, objective, x), progress),
     }
 }
 
@@ -169,11 +187,19 @@ impl StepHook for LogitsOptimization<'_> {
         let seeds: Vec<u64> = self.seeds.iter().map(|s| s ^ (0x9e37_79b9_7f4a_7c15u64.wrapping_mul(state.step as u64 + 1))).collect();
         let mut rngs = SampleRngs::new(&seeds);
         let (des, temperature) = (self.des, self.config.temperature);
-        let decode = |l: Tensor<3>, _| {
+        let objective = self.objective;
+        // Autodiff from the logits to the latent, the hand-written decoder backward from there:
+        // the latent's gradient is pulled back to the logits as the product's.
+        let pass = |l: Tensor<3>, _| {
             let noise = rngs.gumbel_tensor(n, c, &device);
-            des.joints_of_logits(l, None, &padding, temperature, Some(noise))
+            let leaf = l.autodiff().require_grad();
+            let latent = des.latent(leaf.clone(), None, &padding, temperature, Some(noise));
+            let at_latent = latent_pass(des, objective, latent.clone().inner());
+            let grads = (latent * at_latent.gradient).sum().backward();
+            let gradient = leaf.grad(&grads).expect("the latent depends on the logits");
+            Evaluated { losses: at_latent.losses, terms: at_latent.terms, gradient }
         };
-        let (optimised, report) = minimize(logits, self.config.step_iters, &self.config, self.objective, decode, self.progress);
+        let (optimised, report) = minimize(logits, self.config.step_iters, &self.config, objective, pass, self.progress);
         self.reports.push(report);
         optimised
     }

@@ -34,13 +34,18 @@ fn padding(conv: &Conv1d) -> Option<(usize, usize)> {
 /// `y[b, o, t] = bias[o] + sum_{c, j} W[o, c, j] x_pad[b, c, t + j d]` as one product
 /// `W [out, in k] @ cols [in k, batch t]`: the rows of `cols` in `(c, j)` order so that `W`
 /// needs only a reshape, and the batch folded into the columns so that any batch is one gemm.
-fn as_matmul(conv: &Conv1d, (left, right): (usize, usize), x: Tensor<3>) -> Tensor<3> {
+fn as_matmul(conv: &Conv1d, pad: (usize, usize), x: Tensor<3>) -> Tensor<3> {
+    let [cout, cin, k] = conv.weight.dims();
+    let weight = conv.weight.val().reshape([cout, cin * k]);
+    lowered(weight, k, conv.bias.as_ref().map(|b| b.val()), conv.dilation, pad, x)
+}
+
+/// The lowered convolution of `x` `[b, in, t]` with the kernel `weight` `[out, in k]` (`(c, j)`
+/// order, see [`as_matmul`]).
+fn lowered(weight: Tensor<2>, k: usize, bias: Option<Tensor<1>>, d: usize, (left, right): (usize, usize), x: Tensor<3>) -> Tensor<3> {
     let [b, cin, length] = x.dims();
-    let (k, d) = (conv.kernel_size, conv.dilation);
-    let out_len = length + left + right - d * (k - 1);
-    let weight = conv.weight.val();
     let cout = weight.dims()[0];
-    let weight = weight.reshape([cout, cin * k]);
+    let out_len = length + left + right - d * (k - 1);
     // [in, batch, time]: a view for batch 1, one copy otherwise.
     let x = x.swap_dims(0, 1);
     let cols = if k == 1 && left == 0 && right == 0 {
@@ -60,11 +65,47 @@ fn as_matmul(conv: &Conv1d, (left, right): (usize, usize), x: Tensor<3>) -> Tens
         Tensor::stack::<4>(taps, 1).reshape([cin * k, b * out_len])
     };
     let y = weight.matmul(cols);
-    let y = match &conv.bias {
-        Some(bias) => y + bias.val().reshape([cout, 1]),
+    let y = match bias {
+        Some(bias) => y + bias.reshape([cout, 1]),
         None => y,
     };
     y.reshape([cout, b, out_len]).swap_dims(0, 1)
+}
+
+/// The gradient of a stride-1 convolution with respect to its input, as a convolution of its
+/// own: `dL/dx[c, s] = sum_{o, j} W[o, c, j] dL/dy[o, s + left - j d]` is the lowered
+/// convolution of `dL/dy` with the kernel transposed (`in` and `out` swapped) and reversed in
+/// time, padded by `(k - 1) d` less the forward's padding on each side. So the backward of a
+/// frozen convolution costs one gemm of the forward's size and no weight gradient.
+#[derive(Clone, Debug)]
+pub(crate) struct InputGradient {
+    /// `[in, out k]`: the kernel transposed and reversed along `k`, laid out afresh (a strided
+    /// view would be copied on every use).
+    weight: Tensor<2>,
+    kernel: usize,
+    dilation: usize,
+    pad: (usize, usize),
+}
+
+impl InputGradient {
+    /// `None` where [`forward`] leaves the convolution to Burn (strides, groups, `Same`).
+    pub(crate) fn of(conv: &Conv1d) -> Option<Self> {
+        let (left, right) = padding(conv).filter(|_| conv.stride == 1 && conv.groups == 1)?;
+        let reach = conv.dilation * (conv.kernel_size - 1);
+        let [cout, cin, k] = conv.weight.dims();
+        let weight = conv.weight.val().inner().swap_dims(0, 1).flip([2]).into_data();
+        (left <= reach && right <= reach).then(|| Self {
+            weight: Tensor::<3>::from_data(weight, &conv.weight.device()).inner().reshape([cin, cout * k]),
+            kernel: k,
+            dilation: conv.dilation,
+            pad: (reach - left, reach - right),
+        })
+    }
+
+    /// `dL/dx` `[b, in, t]` of `dL/dy` `[b, out, t']`.
+    pub(crate) fn apply(&self, grad: Tensor<3>) -> Tensor<3> {
+        lowered(self.weight.clone(), self.kernel, None, self.dilation, self.pad, grad)
+    }
 }
 
 #[cfg(test)]

@@ -35,8 +35,13 @@ impl ResConv1dBlock {
     }
 
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let h = conv::forward(&self.conv1, self.relu.forward(x.clone()));
-        let h = conv::forward(&self.conv2, self.relu.forward(h));
+        self.forward_with(x, &mut |x| self.relu.forward(x))
+    }
+
+    /// [`Self::forward`] with `relu` for its ReLUs (the taped decoder records them).
+    fn forward_with(&self, x: Tensor<3>, relu: &mut dyn FnMut(Tensor<3>) -> Tensor<3>) -> Tensor<3> {
+        let h = conv::forward(&self.conv1, relu(x.clone()));
+        let h = conv::forward(&self.conv2, relu(h));
         x + self.dropout.forward(h)
     }
 }
@@ -55,6 +60,10 @@ impl Resnet1d {
 
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         self.blocks.iter().fold(x, |h, b| b.forward(h))
+    }
+
+    fn forward_with(&self, x: Tensor<3>, relu: &mut dyn FnMut(Tensor<3>) -> Tensor<3>) -> Tensor<3> {
+        self.blocks.iter().fold(x, |h, b| b.forward_with(h, relu))
     }
 }
 
@@ -143,11 +152,93 @@ impl Decoder {
     }
 
     pub fn forward(&self, latent: Tensor<3>) -> Tensor<3> {
-        let h = self.relu.forward(conv::forward(&self.conv_in, latent.swap_dims(1, 2)));
-        let h = self.stages.iter().fold(h, |h, s| conv::forward(&s.conv, s.up.forward(s.res.forward(h))));
-        let h = self.relu.forward(conv::forward(&self.conv_mid, h));
+        self.forward_with(latent, &mut |x| self.relu.forward(x))
+    }
+
+    fn forward_with(&self, latent: Tensor<3>, relu: &mut dyn FnMut(Tensor<3>) -> Tensor<3>) -> Tensor<3> {
+        let h = relu(conv::forward(&self.conv_in, latent.swap_dims(1, 2)));
+        let h = self.stages.iter().fold(h, |h, s| conv::forward(&s.conv, s.up.forward(s.res.forward_with(h, relu))));
+        let h = relu(conv::forward(&self.conv_mid, h));
         conv::forward(&self.conv_out, h).swap_dims(1, 2)
     }
+}
+
+/// Where each ReLU of a decoder forward was cut (`true` where its input was <= 0), in the order
+/// of the forward: what the hand-written backward ([`DecoderBackward`]) needs of it.
+#[derive(Clone, Debug)]
+pub struct DecoderTape {
+    relu_off: Vec<Tensor<3, Bool>>,
+}
+
+impl DecoderTape {
+    fn relu(&mut self, x: Tensor<3>) -> Tensor<3> {
+        let off = x.clone().lower_equal_elem(0.0);
+        self.relu_off.push(off.clone());
+        x.mask_fill(off, 0.0)
+    }
+}
+
+impl Decoder {
+    /// [`Self::forward`] on the inner (non-autodiff) device, keeping what
+    /// [`DecoderBackward::input_gradient`] needs. Dropout is off there (it acts only under
+    /// autodiff), as in any frozen or inference use.
+    pub fn forward_taped(&self, latent: Tensor<3>) -> (Tensor<3>, DecoderTape) {
+        let mut tape = DecoderTape { relu_off: Vec::with_capacity(16) };
+        let features = self.forward_with(latent.inner(), &mut |x| tape.relu(x));
+        (features, tape)
+    }
+}
+
+/// The frozen decoder's gradient with respect to its input latent, written out by hand: each
+/// convolution's input gradient is one lowered convolution ([`conv::InputGradient`]), each
+/// ReLU a mask, each up-sampling a sum over the frame pairs it repeated. Autodiff records and
+/// replays about 200 small operations for the same (im2col copies, their slice-and-pad
+/// backward, weight gradients nobody reads); this is the logits optimisation's inner loop.
+/// `RvqVae::decode_latent` under autodiff stays the reference it is tested against.
+#[derive(Clone, Debug)]
+pub struct DecoderBackward {
+    conv_in: conv::InputGradient,
+    /// Per stage: its blocks' `(conv1, conv2)`, then its convolution.
+    stages: Vec<(Vec<(conv::InputGradient, conv::InputGradient)>, conv::InputGradient)>,
+    conv_mid: conv::InputGradient,
+    conv_out: conv::InputGradient,
+}
+
+impl DecoderBackward {
+    /// `None` when a convolution is not of the stride-1, explicitly padded kind the lowering
+    /// handles (every decoder this crate builds is).
+    pub fn new(decoder: &Decoder) -> Option<Self> {
+        let of = conv::InputGradient::of;
+        let stages = decoder
+            .stages
+            .iter()
+            .map(|s| Some((s.res.blocks.iter().map(|b| Some((of(&b.conv1)?, of(&b.conv2)?))).collect::<Option<Vec<_>>>()?, of(&s.conv)?)))
+            .collect::<Option<Vec<_>>>()?;
+        Some(Self { conv_in: of(&decoder.conv_in)?, stages, conv_mid: of(&decoder.conv_mid)?, conv_out: of(&decoder.conv_out)? })
+    }
+
+    /// `dL/dlatent` `[b, n, code_dim]` of `dL/dfeatures` `[b, 4 n, features]`, through the
+    /// forward that left `tape`.
+    pub fn input_gradient(&self, tape: &DecoderTape, grad: Tensor<3>) -> Tensor<3> {
+        let mut off = tape.relu_off.iter().rev();
+        let mut relu = |g: Tensor<3>| g.mask_fill(off.next().expect("one mask per ReLU").clone(), 0.0);
+        let g = self.conv_out.apply(grad.inner().swap_dims(1, 2));
+        let mut g = self.conv_mid.apply(relu(g));
+        for (blocks, conv) in self.stages.iter().rev() {
+            g = pair_sum(conv.apply(g));
+            for (conv1, conv2) in blocks.iter().rev() {
+                let inner = conv1.apply(relu(conv2.apply(g.clone())));
+                g = g + relu(inner);
+            }
+        }
+        self.conv_in.apply(relu(g)).swap_dims(1, 2)
+    }
+}
+
+/// The gradient of nearest x2 up-sampling, which repeated each frame: the sum of each pair.
+fn pair_sum(g: Tensor<3>) -> Tensor<3> {
+    let [b, c, t] = g.dims();
+    g.reshape([b, c, t / 2, 2]).sum_dim(3).reshape([b, c, t / 2])
 }
 
 #[cfg(test)]

@@ -14,11 +14,14 @@
 //! logits or the latent. The same code decodes plain generation, so training, control and
 //! generation share one decode path.
 
+use std::sync::{Arc, OnceLock};
+
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
 use maskcontrol_motion::tensor::{recover_from_ric, NormalizerTensors};
 use maskcontrol_motion::Normalizer;
 
+use crate::encdec::{DecoderBackward, DecoderTape};
 use crate::RvqVae;
 
 /// The frozen tokenizer's decode path from logits or latents to joints.
@@ -26,12 +29,48 @@ use crate::RvqVae;
 pub struct DifferentiableExpectation {
     vq: RvqVae,
     stats: NormalizerTensors,
+    /// Built on the first [`Self::latent_gradient`]: the transposed decoder kernels.
+    backward: Arc<OnceLock<DecoderBackward>>,
+}
+
+/// Joints decoded for a gradient with respect to the latent ([`DifferentiableExpectation::taped_joints`]).
+pub struct TapedJoints {
+    /// `[b, frames, 22, 3]`, tracked by autodiff from the decoded features on.
+    pub joints: Tensor<4>,
+    features: Tensor<3>,
+    tape: DecoderTape,
+    latent_dims: [usize; 3],
 }
 
 impl DifferentiableExpectation {
     /// Freezes `vq`; `normalizer` holds the statistics its features were normalised with.
     pub fn new(vq: RvqVae, normalizer: &Normalizer, device: &Device) -> Self {
-        Self { vq: vq.freeze(), stats: NormalizerTensors::new(normalizer, device) }
+        Self { vq: vq.freeze(), stats: NormalizerTensors::new(normalizer, device), backward: Arc::default() }
+    }
+
+    /// [`Self::joints`] of `latent` for [`Self::latent_gradient`]: the decoder runs without
+    /// autodiff and keeps a tape for its hand-written backward (`DecoderBackward`), and autodiff
+    /// takes over from the features (de-normalisation, `recover_from_ric`, the loss).
+    pub fn taped_joints(&self, latent: Tensor<3>) -> TapedJoints {
+        let latent_dims = latent.dims();
+        let (features, tape) = self.vq.decoder().forward_taped(latent);
+        let features = features.autodiff().require_grad();
+        let joints = recover_from_ric(self.stats.denormalize(features.clone()));
+        TapedJoints { joints, features, tape, latent_dims }
+    }
+
+    /// The gradient `[b, n, code_dim]` (inner device) of `loss`, a scalar of `taped.joints`,
+    /// with respect to the latent it was decoded from. The same as autodiff through
+    /// [`Self::joints`] to float rounding (tested), at about the cost of one more forward.
+    pub fn latent_gradient(&self, taped: TapedJoints, loss: Tensor<1>) -> Tensor<3> {
+        let grads = loss.backward();
+        let Some(grad) = taped.features.grad(&grads) else {
+            return Tensor::zeros(taped.latent_dims, &taped.features.inner().device());
+        };
+        let backward = self.backward.get_or_init(|| {
+            DecoderBackward::new(self.vq.decoder()).expect("the tokenizer's decoder convolutions are stride-1 and explicitly padded")
+        });
+        backward.input_gradient(&taped.tape, grad)
     }
 
     /// The frozen tokenizer.
@@ -195,6 +234,36 @@ mod tests {
             }
         }
         assert!(worst < 1e-5, "joints differ by {worst} m");
+    }
+
+    /// The hand-written decoder backward against autodiff through the same decode, on the
+    /// tiny tokenizer and on the `cpu` one (dilations 9, 3, 1; both up-sampling stages), at a
+    /// batch of two with a weighted loss on every joint coordinate.
+    #[test]
+    fn the_taped_latent_gradient_equals_autodiffs() {
+        let device = Device::flex();
+        device.seed(12);
+        for config in [RvqVaeConfig::tiny(), RvqVaeConfig::cpu()] {
+            let x = Tensor::<3>::random([2, 32, 263], Distribution::Normal(0.0, 1.0), &device);
+            let vq = config.init(&device).initialize_codebooks(x).valid();
+            let des = DifferentiableExpectation::new(vq, &normalizer(), &device);
+            let (b, n) = (2, 6);
+            let latent = Tensor::<3>::random([b, n, config.code_dim], Distribution::Normal(0.0, 1.0), &device);
+            let weights = Tensor::<4>::random([b, 4 * n, 22, 3], Distribution::Normal(0.0, 1.0), &device);
+            let loss = |j: Tensor<4>| (j * weights.clone().autodiff()).square().sum();
+
+            let leaf = latent.clone().autodiff().require_grad();
+            let reference_joints = des.joints(leaf.clone());
+            let reference = leaf.grad(&loss(reference_joints.clone()).backward()).unwrap();
+            let taped = des.taped_joints(latent);
+            let diff = (taped.joints.clone().inner() - reference_joints.inner()).abs().max().into_scalar::<f32>();
+            assert!(diff < 1e-5, "the taped forward decodes the same joints ({diff})");
+            let l = loss(taped.joints.clone());
+            let ours = des.latent_gradient(taped, l);
+            let scale = reference.clone().abs().max().into_scalar::<f32>();
+            let diff = (ours - reference).abs().max().into_scalar::<f32>();
+            assert!(scale > 0.0 && diff <= 1e-4 * scale, "width {}: gradients differ by {diff} (largest {scale})", config.width);
+        }
     }
 
     /// `ids` `[b, n, q]` as layers 1..=q of a stack whose layer 0 is dropped (-1).

@@ -9,7 +9,8 @@
 //!
 //! - [`RvqVaeConfig`]: every size, with [`RvqVaeConfig::paper`], [`RvqVaeConfig::cpu`],
 //!   [`RvqVaeConfig::tiny`];
-//! - [`encdec`]: `ResConv1dBlock`, `Resnet1d`, `Encoder`, `Decoder`;
+//! - [`encdec`]: `ResConv1dBlock`, `Resnet1d`, `Encoder`, `Decoder`, and `DecoderBackward`, the
+//!   frozen decoder's input gradient written out (the logits optimisation's inner loop);
 //! - [`conv`]: their stride-1 convolutions as one matrix product each (im2col);
 //! - [`quantizer`]: one EMA codebook with dead-code reset;
 //! - [`residual`]: the residual stack with quantize dropout;

@@ -72,6 +72,10 @@ impl RvqVae {
         self.decoder.forward(latent)
     }
 
+    pub fn decoder(&self) -> &Decoder {
+        &self.decoder
+    }
+
     /// The codebook of quantizer layer `layer`, `[num_codes, code_dim]`.
     pub fn codebook(&self, layer: usize) -> Tensor<2> {
         self.quantizer.layer(layer).codebook()
