@@ -203,9 +203,9 @@ impl Sample {
     }
 }
 
-/// Minimise `objective(decode(x))` over `start` `[b, n, d]` by L-BFGS, `passes` decoder
-/// passes at most (the first evaluates the start). Each sample stops once it meets the
-/// tolerance, as with AdamW.
+/// Minimise the objective over `start` `[b, n, d]` by L-BFGS (`pass(x)` evaluates it and its
+/// gradient at `x`), `passes` decoder passes at most (the first evaluates the start). Each
+/// sample stops once it meets the tolerance, as with AdamW.
 pub(crate) fn minimize_lbfgs(
     start: Tensor<3>,
     passes: usize,
