@@ -15,15 +15,19 @@ use burn::prelude::*;
 /// one group, explicit padding); the same function of `x` and the weights either way, to float
 /// rounding, with gradients for both.
 pub fn forward(conv: &Conv1d, x: Tensor<3>) -> Tensor<3> {
-    match padding(conv) {
-        Some(pad) if conv.stride == 1 && conv.groups == 1 => as_matmul(conv, pad, x),
-        _ => conv.forward(x),
+    match lowered_padding(conv) {
+        Some(pad) => as_matmul(conv, pad, x),
+        None => conv.forward(x),
     }
 }
 
-/// The explicit `(left, right)` padding; `Same` is left to Burn, whose rule for it depends
-/// on the input length.
-fn padding(conv: &Conv1d) -> Option<(usize, usize)> {
+/// The explicit `(left, right)` padding of a convolution the lowering handles (stride 1, one
+/// group); `None` for the others. `Same` is left to Burn, whose rule for it depends on the
+/// input length.
+fn lowered_padding(conv: &Conv1d) -> Option<(usize, usize)> {
+    if conv.stride != 1 || conv.groups != 1 {
+        return None;
+    }
     match conv.padding {
         PaddingConfig1d::Explicit(left, right) => Some((left, right)),
         PaddingConfig1d::Valid => Some((0, 0)),
@@ -90,12 +94,17 @@ pub(crate) struct InputGradient {
 impl InputGradient {
     /// `None` where [`forward`] leaves the convolution to Burn (strides, groups, `Same`).
     pub(crate) fn of(conv: &Conv1d) -> Option<Self> {
-        let (left, right) = padding(conv).filter(|_| conv.stride == 1 && conv.groups == 1)?;
+        let (left, right) = lowered_padding(conv)?;
         let reach = conv.dilation * (conv.kernel_size - 1);
+        if left > reach || right > reach {
+            return None;
+        }
         let [cout, cin, k] = conv.weight.dims();
-        let weight = conv.weight.val().inner().swap_dims(0, 1).flip([2]).into_data();
-        (left <= reach && right <= reach).then(|| Self {
-            weight: Tensor::<3>::from_data(weight, &conv.weight.device()).inner().reshape([cin, cout * k]),
+        let weight = conv.weight.val().inner();
+        let device = weight.device();
+        let transposed = weight.swap_dims(0, 1).flip([2]).into_data();
+        Some(Self {
+            weight: Tensor::<3>::from_data(transposed, &device).reshape([cin, cout * k]),
             kernel: k,
             dilation: conv.dilation,
             pad: (reach - left, reach - right),

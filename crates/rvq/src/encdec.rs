@@ -192,8 +192,8 @@ impl Decoder {
 /// The frozen decoder's gradient with respect to its input latent, written out by hand: each
 /// convolution's input gradient is one lowered convolution ([`conv::InputGradient`]), each
 /// ReLU a mask, each up-sampling a sum over the frame pairs it repeated. Autodiff records and
-/// replays about 200 small operations for the same (im2col copies, their slice-and-pad
-/// backward, weight gradients nobody reads); this is the logits optimisation's inner loop.
+/// replays about 200 small operations for the same (the im2col copies, their slice-and-pad
+/// backward, the ReLU masks); this is the logits optimisation's inner loop.
 /// `RvqVae::decode_latent` under autodiff stays the reference it is tested against.
 #[derive(Clone, Debug)]
 pub struct DecoderBackward {

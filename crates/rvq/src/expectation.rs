@@ -39,7 +39,6 @@ pub struct TapedJoints {
     pub joints: Tensor<4>,
     features: Tensor<3>,
     tape: DecoderTape,
-    latent_dims: [usize; 3],
 }
 
 impl DifferentiableExpectation {
@@ -52,11 +51,10 @@ impl DifferentiableExpectation {
     /// autodiff and keeps a tape for its hand-written backward (`DecoderBackward`), and autodiff
     /// takes over from the features (de-normalisation, `recover_from_ric`, the loss).
     pub fn taped_joints(&self, latent: Tensor<3>) -> TapedJoints {
-        let latent_dims = latent.dims();
         let (features, tape) = self.vq.decoder().forward_taped(latent);
         let features = features.autodiff().require_grad();
         let joints = recover_from_ric(self.stats.denormalize(features.clone()));
-        TapedJoints { joints, features, tape, latent_dims }
+        TapedJoints { joints, features, tape }
     }
 
     /// The gradient `[b, n, code_dim]` (inner device) of `loss`, a scalar of `taped.joints`,
@@ -64,9 +62,7 @@ impl DifferentiableExpectation {
     /// [`Self::joints`] to float rounding (tested), at about the cost of one more forward.
     pub fn latent_gradient(&self, taped: TapedJoints, loss: Tensor<1>) -> Tensor<3> {
         let grads = loss.backward();
-        let Some(grad) = taped.features.grad(&grads) else {
-            return Tensor::zeros(taped.latent_dims, &taped.features.inner().device());
-        };
+        let grad = taped.features.grad(&grads).expect("the loss depends on the decoded joints");
         let backward = self.backward.get_or_init(|| {
             DecoderBackward::new(self.vq.decoder()).expect("the tokenizer's decoder convolutions are stride-1 and explicitly padded")
         });
