@@ -194,6 +194,7 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
                 m["loc_err_50cm"].as_f64().unwrap_or(0.0),
                 report["iterations"]["total"]
             );
+            hint_more_passes(&report, &optimization);
         }
     }
     println!(
@@ -232,6 +233,27 @@ fn warn_about_control(generator: &Generator, control: &ControlInput, off: bool, 
                 );
             }
         }
+    }
+}
+
+/// Targets beyond 1 cm after the whole final budget: a request far from the text (a sharp turn,
+/// a zigzag) can need more passes than the preset gives (RESULTS.md, "L-BFGS on the final
+/// latent"), so say how to give it more rather than leave the user guessing.
+fn hint_more_passes(report: &serde_json::Value, optimization: &OptimizationConfig) {
+    const LOOSE_M: f64 = 0.01;
+    let budget = optimization.final_iters;
+    let used = report["iterations"]["final"].as_u64().unwrap_or(0) as usize;
+    let loose = report["targets"].as_array().map_or(0, |t| t.iter().filter(|t| t["error_m"].as_f64().unwrap_or(0.0) > LOOSE_M).count());
+    if loose > 0 && budget > 0 && used >= budget {
+        eprintln!(
+            "note: {loose} target(s) beyond 1 cm after all {budget} final passes; `--final-iters {}` gives the optimisation more room{}",
+            2 * budget,
+            if report["weights"]["bones"].as_f64().unwrap_or(1.0) > 0.0 {
+                ", and `\"weights\": {\"bones\": 0}` in the control file lets the bones stretch towards the targets"
+            } else {
+                ""
+            }
+        );
     }
 }
 

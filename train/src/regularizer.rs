@@ -40,6 +40,21 @@ pub struct RegularizerLoss {
 pub struct ControlSection {
     /// How each sample's controlled joints and frames are drawn.
     pub mode: ControlMode,
+    /// The share of samples whose every token is masked, as the sampler's first step sees them
+    /// (not in the reference, whose cosine ratio masks every token of a 49-token sequence only
+    /// for about one sample in eleven). The first step lays out the whole motion, so a branch
+    /// that cannot steer from a blank sequence cannot steer at all (RESULTS.md, "The pelvis
+    /// regularizer"). 0 is the reference's corruption.
+    #[serde(default)]
+    pub full_mask: f64,
+    /// The share of the other samples whose visible codes are, each with probability 1/2,
+    /// replaced by the code at the same position of the next sample in the batch (labels stay
+    /// this sample's own). Not in the reference. At generation the codes committed at early
+    /// steps come from the text alone and often contradict the targets; trained only on
+    /// ground-truth visible codes, the branch learns to keep whatever it sees, and cannot pull
+    /// the motion back (RESULTS.md, "The pelvis regularizer"). 0 is the reference's corruption.
+    #[serde(default)]
+    pub wrong_visible: f64,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -140,6 +155,8 @@ impl RegularizerTask {
         let (base, des) = frozen;
         let (input, labels, padding) =
             corrupted(batch, self.shared.train.layers, &self.model_config.base, LossTokens::All, &mut || rng.random::<f64>(), device);
+        let input = self.blank_some(input, &padding, &mut || rng.random::<f64>());
+        let input = self.contradict_some(input, batch, &mut || rng.random::<f64>());
         let targets = self.targets(batch, &mut || rng.random::<f64>(), device);
         let signal = control_signal(&targets, current_from_ids(des, input.clone()), &self.model_config.joints);
         // No text dropout: the reference trains the branch with the model in eval mode.
@@ -149,6 +166,43 @@ impl RegularizerTask {
         let l1 = control_l1(joints, &targets);
         let (ce, accuracy) = cross_entropy(logits, labels);
         (ce, accuracy, l1, targets)
+    }
+
+    /// `input` `[b, n]` with every non-pad token of a `full_mask` share of the samples masked.
+    fn blank_some(&self, input: Tensor<2, Int>, padding: &Tensor<2, Bool>, uniform: &mut dyn FnMut() -> f64) -> Tensor<2, Int> {
+        let share = self.config.control.full_mask;
+        if share <= 0.0 {
+            return input;
+        }
+        let blank: Vec<bool> = (0..input.dims()[0]).map(|_| uniform() < share).collect();
+        mask_samples(input, padding, &blank, self.model_config.base.mask_id())
+    }
+
+    /// `input` `[b, n]` with visible codes of a `wrong_visible` share of the samples taken from
+    /// the next sample's ground truth.
+    fn contradict_some(&self, input: Tensor<2, Int>, batch: &Batch, uniform: &mut dyn FnMut() -> f64) -> Tensor<2, Int> {
+        let share = self.config.control.wrong_visible;
+        if share <= 0.0 || batch.size() < 2 {
+            return input;
+        }
+        let [b, n] = input.dims();
+        let device = input.device();
+        let mut ids = input.into_data().convert::<i64>().try_to_vec::<i64>().expect("ints");
+        let truth = batch.layer(0, self.shared.train.layers, self.model_config.base.pad_id() as i64);
+        let codes = self.model_config.base.num_codes as i64;
+        for k in 0..b {
+            if uniform() >= share {
+                continue;
+            }
+            let other = (k + 1) % b;
+            for p in 0..batch.lens[k].min(batch.lens[other]) {
+                let i = k * n + p;
+                if ids[i] < codes && uniform() < 0.5 {
+                    ids[i] = truth[other * n + p];
+                }
+            }
+        }
+        Tensor::from_data(TensorData::new(ids, [b, n]), &device)
     }
 
     /// The control L1 of the ground-truth base-layer codes of `batch`, decoded as the
@@ -162,6 +216,13 @@ impl RegularizerTask {
         let latent = maskcontrol_rvq::expectation::zero_padding(des.code_latent(&[ids], 0), &padding);
         control_l1(des.joints(latent), targets).into_scalar::<f32>() as f64
     }
+}
+
+/// `input` `[b, n]` with the mask id at every non-pad position of the samples `blank` names.
+fn mask_samples(input: Tensor<2, Int>, padding: &Tensor<2, Bool>, blank: &[bool], mask_id: usize) -> Tensor<2, Int> {
+    let [b, n] = input.dims();
+    let rows = Tensor::<1, Bool>::from_data(TensorData::new(blank.to_vec(), [b]), &input.device()).reshape([b, 1]).expand([b, n]);
+    input.mask_fill(rows.bool_and(padding.clone().bool_not()), mask_id as i64)
 }
 
 /// Mean |joints - G| over the controlled entries (metres), `joints` `[b, frames, 22, 3]`.
@@ -238,4 +299,18 @@ impl Task for RegularizerTask {
 pub fn train_regularizer(text: &str, config: &RegularizerTrainConfig, options: &RunOptions) -> Result<TrainSummary> {
     let task = RegularizerTask::new(config, &options.device)?;
     harness::train(&task, text, &config.optim, &config.run, options)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_blank_sample_is_masked_everywhere_but_its_padding() {
+        let device = Device::flex();
+        let input = Tensor::<2, Int>::from_data(TensorData::new(vec![1i64, 2, 9, 4, 5, 6], [2, 3]), &device);
+        let padding = maskcontrol_mmm::generate::padding_mask(&[2, 3], 3, &device);
+        let out = mask_samples(input, &padding, &[true, false], 7);
+        assert_eq!(out.into_data().try_to_vec::<i64>().unwrap(), vec![7, 7, 9, 4, 5, 6]);
+    }
 }
