@@ -311,6 +311,6 @@ mod tests {
         let input = Tensor::<2, Int>::from_data(TensorData::new(vec![1i64, 2, 9, 4, 5, 6], [2, 3]), &device);
         let padding = maskcontrol_mmm::generate::padding_mask(&[2, 3], 3, &device);
         let out = mask_samples(input, &padding, &[true, false], 7);
-        assert_eq!(out.into_data().try_to_vec::<i64>().unwrap(), vec![7, 7, 9, 4, 5, 6]);
+        assert_eq!(out.into_data().convert::<i64>().try_to_vec::<i64>().unwrap(), vec![7, 7, 9, 4, 5, 6]);
     }
 }
