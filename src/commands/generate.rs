@@ -194,7 +194,7 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
                 m["loc_err_50cm"].as_f64().unwrap_or(0.0),
                 report["iterations"]["total"]
             );
-            hint_more_passes(&report, &optimization);
+            hint_more_passes(c, &joints, &reports[i], &optimization);
         }
     }
     println!(
@@ -239,16 +239,23 @@ fn warn_about_control(generator: &Generator, control: &ControlInput, off: bool, 
 /// Targets beyond 1 cm after the whole final budget: a request far from the text (a sharp turn,
 /// a zigzag) can need more passes than the preset gives (RESULTS.md, "L-BFGS on the final
 /// latent"), so say how to give it more rather than leave the user guessing.
-fn hint_more_passes(report: &serde_json::Value, optimization: &OptimizationConfig) {
+fn hint_more_passes(
+    control: &ControlInput,
+    joints: &maskcontrol_motion::Joints,
+    report: &ControlReport,
+    optimization: &OptimizationConfig,
+) {
     const LOOSE_M: f64 = 0.01;
     let budget = optimization.final_iters;
-    let used = report["iterations"]["final"].as_u64().unwrap_or(0) as usize;
-    let loose = report["targets"].as_array().map_or(0, |t| t.iter().filter(|t| t["error_m"].as_f64().unwrap_or(0.0) > LOOSE_M).count());
-    if loose > 0 && budget > 0 && used >= budget {
+    let loose = maskcontrol_pipeline::control_eval::joint_targets(control)
+        .iter()
+        .filter(|t| maskcontrol_eval::control::distance(joints.frames[t.frame][t.joint], t.position) > LOOSE_M)
+        .count();
+    if loose > 0 && budget > 0 && report.final_iterations >= budget {
         eprintln!(
             "note: {loose} target(s) beyond 1 cm after all {budget} final passes; `--final-iters {}` gives the optimisation more room{}",
             2 * budget,
-            if report["weights"]["bones"].as_f64().unwrap_or(1.0) > 0.0 {
+            if control.weights.bones > 0.0 {
                 ", and `\"weights\": {\"bones\": 0}` in the control file lets the bones stretch towards the targets"
             } else {
                 ""

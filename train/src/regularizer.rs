@@ -190,18 +190,7 @@ impl RegularizerTask {
         let mut ids = input.into_data().convert::<i64>().try_to_vec::<i64>().expect("ints");
         let truth = batch.layer(0, self.shared.train.layers, self.model_config.base.pad_id() as i64);
         let codes = self.model_config.base.num_codes as i64;
-        for k in 0..b {
-            if uniform() >= share {
-                continue;
-            }
-            let other = (k + 1) % b;
-            for p in 0..batch.lens[k].min(batch.lens[other]) {
-                let i = k * n + p;
-                if ids[i] < codes && uniform() < 0.5 {
-                    ids[i] = truth[other * n + p];
-                }
-            }
-        }
+        contradict_samples(&mut ids, &truth, &batch.lens, codes, share, uniform);
         Tensor::from_data(TensorData::new(ids, [b, n]), &device)
     }
 
@@ -215,6 +204,26 @@ impl RegularizerTask {
         let padding = maskcontrol_mmm::generate::padding_mask(&batch.lens, n, device);
         let latent = maskcontrol_rvq::expectation::zero_padding(des.code_latent(&[ids], 0), &padding);
         control_l1(des.joints(latent), targets).into_scalar::<f32>() as f64
+    }
+}
+
+/// In a `share` of the samples of `ids` (`[b, n]` flat, `n = ids.len() / lens.len()`), every
+/// visible code (below `codes`) within both its own and the next sample's length becomes, one in
+/// two, the next sample's ground-truth code from `truth` (the same layout).
+fn contradict_samples(ids: &mut [i64], truth: &[i64], lens: &[usize], codes: i64, share: f64, uniform: &mut dyn FnMut() -> f64) {
+    let b = lens.len();
+    let n = ids.len() / b;
+    for k in 0..b {
+        if uniform() >= share {
+            continue;
+        }
+        let other = (k + 1) % b;
+        for p in 0..lens[k].min(lens[other]) {
+            let i = k * n + p;
+            if ids[i] < codes && uniform() < 0.5 {
+                ids[i] = truth[other * n + p];
+            }
+        }
     }
 }
 
@@ -312,5 +321,20 @@ mod tests {
         let padding = maskcontrol_mmm::generate::padding_mask(&[2, 3], 3, &device);
         let out = mask_samples(input, &padding, &[true, false], 7);
         assert_eq!(out.into_data().convert::<i64>().try_to_vec::<i64>().unwrap(), vec![7, 7, 9, 4, 5, 6]);
+    }
+
+    #[test]
+    fn a_contradicted_sample_takes_visible_codes_from_the_next_one() {
+        // Codes are below 10, 10 is the mask id and 11 the pad id. Sample 0 (3 tokens) is
+        // contradicted, sample 1 (2 tokens) is not.
+        let truth = vec![1i64, 2, 3, 4, 5, 11];
+        let mut ids = vec![1i64, 10, 3, 4, 5, 11];
+        // The draws: sample 0 is picked (0.0 < share) and its position 0 swaps (0.1 < 0.5);
+        // position 1 is masked and keeps its mask without a draw, position 2 lies beyond
+        // sample 1's length; sample 1 is not picked (0.9).
+        let mut draws = [0.0, 0.1, 0.9].into_iter();
+        contradict_samples(&mut ids, &truth, &[3, 2], 10, 0.5, &mut || draws.next().unwrap());
+        assert_eq!(ids, vec![4, 10, 3, 4, 5, 11]);
+        assert!(draws.next().is_none(), "one draw per sample and one per visible shared position");
     }
 }

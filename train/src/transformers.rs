@@ -60,6 +60,13 @@ pub struct T2mLoss {
     /// Cross-entropy on all tokens (MaskControl) or on masked ones only (MoMask).
     #[serde(default)]
     pub tokens: LossTokens,
+    /// MaskControl's "logit noise" input (reference §3.2): a code at an input position enters
+    /// as `(one_hot(id) + N(0, logit_noise^2)) @ token_emb[..codes]` instead of its row of the
+    /// table, so that the base learns to read soft embeddings, which is what the sampler feeds
+    /// it back between unmasking steps. Mask and pad positions keep their own rows. Off
+    /// without a value (MoMask's hard embeddings); the reference's option uses 0.1.
+    #[serde(default)]
+    pub logit_noise: Option<f64>,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -218,6 +225,36 @@ pub(crate) fn corrupted(
     (ids_tensor(c.input, b, n, device), ids_tensor(c.labels, b, n, device), padding_mask(&batch.lens, n, device))
 }
 
+/// Input embeddings `[b, n, code_dim]` of `ids` with the reference's logit noise: codes as
+/// `(one_hot(id) + N(0, std^2)) @ code_table`, the mask and pad tokens as their own rows. The
+/// noise is drawn on the host from `uniform`, so a resumed run draws the same numbers.
+pub(crate) fn noisy_code_embeddings(model: &MaskTransformer, ids: Tensor<2, Int>, std: f64, uniform: &mut dyn FnMut() -> f64) -> Tensor<3> {
+    let [b, n] = ids.dims();
+    let device = ids.device();
+    let codes = model.num_codes();
+    let host: Vec<i64> = ids.clone().into_data().convert::<i64>().try_to_vec::<i64>().expect("Int tensor data");
+    let mut weights = Vec::with_capacity(b * n * codes);
+    for id in &host {
+        let is_code = (*id as usize) < codes;
+        for c in 0..codes {
+            let hot = if is_code && c as i64 == *id { 1.0 } else { 0.0 };
+            weights.push(if is_code { (hot + std * standard_normal(uniform)) as f32 } else { 0.0 });
+        }
+    }
+    let weights = Tensor::<2>::from_data(TensorData::new(weights, [b * n, codes]), &device);
+    let soft = weights.matmul(model.code_table()).reshape([b, n, model.code_table().dims()[1]]);
+    let special: Vec<bool> = host.iter().map(|id| *id as usize >= codes).collect();
+    let special = Tensor::<3, Bool>::from_data(TensorData::new(special, [b, n, 1]), &device);
+    let d = soft.dims()[2];
+    soft.mask_where(special.expand([b, n, d]), model.embed_ids(ids))
+}
+
+/// One draw of N(0, 1) by Box-Muller from two uniforms.
+fn standard_normal(uniform: &mut dyn FnMut() -> f64) -> f64 {
+    let u1 = uniform().max(1e-300);
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * uniform()).cos()
+}
+
 impl Task for MmmTask {
     type Model = MaskTransformer;
 
@@ -230,7 +267,13 @@ impl Task for MmmTask {
         let mut rng = generator(seed, iteration, Stream::Model);
         let text = self.shared.text(&batch, self.model_config.cond_drop_prob, &mut rng, device);
         let (input, labels, padding) = self.corrupted(&batch, &mut || rng.random::<f64>(), device);
-        let logits = model.forward_ids(input, text, padding);
+        let logits = match self.shared.config.loss.logit_noise {
+            Some(std) if std > 0.0 => {
+                let embeddings = noisy_code_embeddings(model, input, std, &mut || rng.random::<f64>());
+                model.forward_embeddings(embeddings, text, padding)
+            }
+            _ => model.forward_ids(input, text, padding),
+        };
         let (loss, accuracy) = cross_entropy(logits, labels);
         Ok(Step { loss, logs: vec![("accuracy", accuracy)], after: None })
     }
@@ -371,4 +414,28 @@ pub fn train_mmm(text: &str, config: &T2mTrainConfig, options: &RunOptions) -> R
 pub fn train_residual(text: &str, config: &T2mTrainConfig, options: &RunOptions) -> Result<TrainSummary> {
     let task = ResidualTask::new(config, &options.device)?;
     harness::train(&task, text, &config.optim, &config.run, options)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn logit_noise_perturbs_codes_only_and_vanishes_at_zero() {
+        let device = Device::flex();
+        let model = MaskTransformerConfig::tiny().init(&device);
+        let (mask, pad) = (model.mask_id() as i64, model.pad_id() as i64);
+        let ids = Tensor::<2, Int>::from_data(TensorData::new(vec![3i64, mask, 0, pad], [2, 2]), &device);
+        let hard = model.embed_ids(ids.clone());
+        let mut draws = (1..).map(|k| (k as f64 * 0.618_033_988_75).fract());
+        let diff = |std: f64, draws: &mut dyn Iterator<Item = f64>| -> Vec<f32> {
+            let noisy = noisy_code_embeddings(&model, ids.clone(), std, &mut || draws.next().unwrap());
+            let d = (noisy - hard.clone()).abs().sum_dim(2);
+            d.into_data().convert::<f32>().try_to_vec::<f32>().unwrap()
+        };
+        assert!(diff(0.0, &mut draws).iter().all(|d| *d < 1e-5), "without noise a code enters as its own row");
+        let noisy = diff(0.1, &mut draws);
+        assert!(noisy[0] > 1e-3 && noisy[2] > 1e-3, "codes are perturbed: {noisy:?}");
+        assert_eq!((noisy[1], noisy[3]), (0.0, 0.0), "mask and pad keep their rows");
+    }
 }
