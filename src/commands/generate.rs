@@ -194,7 +194,9 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
                 m["loc_err_50cm"].as_f64().unwrap_or(0.0),
                 report["iterations"]["total"]
             );
-            hint_more_passes(c, &joints, &reports[i], &optimization);
+            // The targets' errors as the viewer colours them (obstacle markers carry none).
+            let target_errors: Vec<f64> = markers.iter().filter_map(|m| m.error_m).collect();
+            hint_more_passes(c, &target_errors, &reports[i], &optimization);
         }
     }
     println!(
@@ -239,18 +241,10 @@ fn warn_about_control(generator: &Generator, control: &ControlInput, off: bool, 
 /// Targets beyond 1 cm after the whole final budget: a request far from the text (a sharp turn,
 /// a zigzag) can need more passes than the preset gives (RESULTS.md, "L-BFGS on the final
 /// latent"), so say how to give it more rather than leave the user guessing.
-fn hint_more_passes(
-    control: &ControlInput,
-    joints: &maskcontrol_motion::Joints,
-    report: &ControlReport,
-    optimization: &OptimizationConfig,
-) {
+fn hint_more_passes(control: &ControlInput, target_errors: &[f64], report: &ControlReport, optimization: &OptimizationConfig) {
     const LOOSE_M: f64 = 0.01;
     let budget = optimization.final_iters;
-    let loose = maskcontrol_pipeline::control_eval::joint_targets(control)
-        .iter()
-        .filter(|t| maskcontrol_eval::control::distance(joints.frames[t.frame][t.joint], t.position) > LOOSE_M)
-        .count();
+    let loose = target_errors.iter().filter(|e| **e > LOOSE_M).count();
     if loose > 0 && budget > 0 && report.final_iterations >= budget {
         eprintln!(
             "note: {loose} target(s) beyond 1 cm after all {budget} final passes; `--final-iters {}` gives the optimisation more room{}",

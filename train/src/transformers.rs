@@ -87,6 +87,9 @@ impl T2mTrainConfig {
         if c.data.batch_size == 0 || c.run.iterations == 0 {
             return Err(TrainError::Config(format!("{origin}: batch_size and iterations must be positive")));
         }
+        if c.loss.logit_noise.is_some_and(|v| !(v.is_finite() && v >= 0.0)) {
+            return Err(TrainError::Config(format!("{origin}: [loss] logit_noise must be a standard deviation >= 0")));
+        }
         Ok(c)
     }
 }
@@ -242,10 +245,11 @@ pub(crate) fn noisy_code_embeddings(model: &MaskTransformer, ids: Tensor<2, Int>
         }
     }
     let weights = Tensor::<2>::from_data(TensorData::new(weights, [b * n, codes]), &device);
-    let soft = weights.matmul(model.code_table()).reshape([b, n, model.code_table().dims()[1]]);
+    let table = model.code_table();
+    let d = table.dims()[1];
+    let soft = weights.matmul(table).reshape([b, n, d]);
     let special: Vec<bool> = host.iter().map(|id| *id as usize >= codes).collect();
     let special = Tensor::<3, Bool>::from_data(TensorData::new(special, [b, n, 1]), &device);
-    let d = soft.dims()[2];
     soft.mask_where(special.expand([b, n, d]), model.embed_ids(ids))
 }
 
@@ -419,6 +423,15 @@ pub fn train_residual(text: &str, config: &T2mTrainConfig, options: &RunOptions)
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_logit_noise_config_parses_and_a_negative_noise_is_refused() {
+        let text = include_str!("../../configs/cpu/mmm-logit-noise.toml");
+        assert_eq!(T2mTrainConfig::parse(text, "mmm-logit-noise.toml").unwrap().loss.logit_noise, Some(0.1));
+        let negative = text.replace("logit_noise = 0.1", "logit_noise = -0.1");
+        let err = T2mTrainConfig::parse(&negative, "bad.toml").unwrap_err().to_string();
+        assert!(err.contains("bad.toml") && err.contains("logit_noise"), "{err}");
+    }
 
     #[test]
     fn logit_noise_perturbs_codes_only_and_vanishes_at_zero() {
