@@ -74,6 +74,7 @@ fn transformers_learn_and_generation_is_deterministic() {
     let o = maskcontrol(&["train", "mmm", "--config", path_str(&mmm), "--quiet"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let l = losses(&model.join("mmm-run"));
+    let l_mmm = l.clone();
     assert!(mean(&l[50..]) < 0.9 * mean(&l[..10]), "masked transformer loss did not fall: {:.3} -> {:.3}", mean(&l[..10]), mean(&l[50..]));
     let residual = transformer_config(root.path(), &dataset, &model.join("mmm-run"), "residual", &model.join("full"), 60);
     let o = maskcontrol(&["train", "residual", "--config", path_str(&residual), "--quiet"]);
@@ -141,6 +142,20 @@ fn transformers_learn_and_generation_is_deterministic() {
     let o =
         maskcontrol(&["train", "vq", "--config", path_str(&vq2.with_extension("toml")), "--out", path_str(&model.join("full")), "--quiet"]);
     assert_clean_failure(&o, "which a new tokenizer would orphan");
+
+    // `[finetune] from` continues a masked transformer: it starts where the run ended (its first
+    // losses near that run's last ones, far below a fresh start's), and only on its own tokenizer.
+    let continued = |name: &str, tokenizer: &Path| {
+        let path = transformer_config(root.path(), &dataset, tokenizer, name, &root.path().join(name), 10);
+        let from = format!("[finetune]\nfrom = \"{}\"\n", model.join("mmm-run").display());
+        std::fs::write(&path, std::fs::read_to_string(&path).unwrap().replace("[model]\npreset = \"tiny\"\n", &from)).unwrap();
+        maskcontrol(&["train", "mmm", "--config", path_str(&path), "--quiet"])
+    };
+    let o = continued("mmm-continued", &vq);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (fresh, end, again) = (mean(&l_mmm[..5]), mean(&l_mmm[50..]), mean(&losses(&root.path().join("mmm-continued"))[..5]));
+    assert!(again < 0.5 * (fresh + end), "did not start from the run: {again:.3} (fresh {fresh:.3}, the run's end {end:.3})");
+    assert_clean_failure(&continued("mmm-other-tokenizer", &vq2), "trained on another tokenizer");
 
     let encoder = text_encoder();
     let generate = |out: &Path, extra: &[&str]| {

@@ -7,7 +7,7 @@ use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_pipeline::{text_checks, Generator};
 
 use crate::backend::{self, Backend};
-use crate::commands::sampling::{planned_iterations, steps_suffix, OptimizationArgs, SamplerArgs, SamplingArg};
+use crate::commands::sampling::{planned_iterations, steps_suffix, OptimizationArgs, SamplerArgs};
 use crate::commands::vq::SplitArg;
 
 /// The settings of `eval control`.
@@ -83,6 +83,8 @@ pub enum Eval {
         /// Seeds per prompt.
         #[arg(long, default_value_t = 3)]
         seeds: u64,
+        #[command(flatten)]
+        sampler: SamplerArgs,
     },
     /// Control error against real motions' joints (the clips' own ground truth as targets): the
     /// model's control (its Logits Regularizer and Logits Optimization as --preset says) and the
@@ -112,26 +114,17 @@ pub enum Eval {
         /// Seeds per caption (100, 101, ...).
         #[arg(long, default_value_t = 3)]
         seeds: u64,
-        /// Classifier-free guidance scale of the base layer.
-        #[arg(long, default_value_t = 4.0)]
-        cfg: f64,
-        /// Softmax temperature of the base layer's sampling and decoding.
-        #[arg(long, default_value_t = 1.0)]
-        temperature: f64,
-        #[arg(long, value_enum, default_value_t = SamplingArg::Soft)]
-        sampling: SamplingArg,
+        #[command(flatten)]
+        sampler: SamplerArgs,
     },
 }
 
 pub fn run(cmd: Eval, backend: Option<Backend>) -> Result<()> {
     match cmd {
-        Eval::TextChecks { io, split, seeds } => text_checks(io, split, seeds, backend),
+        Eval::TextChecks { io, split, seeds, sampler } => text_checks(io, split, seeds, sampler.config()?, backend),
         Eval::Control { io, args } => control(io, &args, backend),
         Eval::TextMotion { io, split } => text_motion(io, split, backend),
-        Eval::WalkSpeed { io, split, seeds, cfg, temperature, sampling } => {
-            let config = GenerationConfig { cond_scale: cfg, temperature, ..sampling.config() };
-            walk_speed(io, split, seeds, config, backend)
-        }
+        Eval::WalkSpeed { io, split, seeds, sampler } => walk_speed(io, split, seeds, sampler.config()?, backend),
     }
 }
 
@@ -464,11 +457,11 @@ fn text_motion(io: EvalIo, split: SplitArg, backend: Option<Backend>) -> Result<
     write_json(&io, &report)
 }
 
-fn text_checks(io: EvalIo, split: SplitArg, seeds: u64, backend: Option<Backend>) -> Result<()> {
+fn text_checks(io: EvalIo, split: SplitArg, seeds: u64, config: GenerationConfig, backend: Option<Backend>) -> Result<()> {
     use maskcontrol_pipeline::text_checks::{kind_name, KINDS};
     let (_, dataset, generator) = load(&io, backend)?;
     let seeds: Vec<u64> = (0..seeds).map(|s| 1000 + s).collect();
-    let report = text_checks::run(&generator, &dataset, split.into(), &seeds, &GenerationConfig::default())?;
+    let report = text_checks::run(&generator, &dataset, split.into(), &seeds, &config)?;
     let t = &report.thresholds;
     println!(
         "pass marks (half the median of the train split's real clips): walk travels >= {:.2} m/s (others below), \

@@ -156,14 +156,15 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
                 eprintln!("warning: {}: the BVH puts a joint {:.1} cm from the motion's", dir.join("motion.bvh").display(), error * 100.0);
             }
         }
+        let reached = control.as_ref().map_or_else(Vec::new, |c| reached_targets(c, &joints));
         let markers: Vec<viewer::Marker> = control
             .iter()
             .flat_map(|c| {
-                let targets = c.targets.iter().map(|t| {
-                    let position = t.position.map(f64::from);
-                    let reached = joints.frames.get(t.frame).map(|f| f[t.joint]);
-                    let error_m = reached.map(|r| maskcontrol_eval::control::distance(r, position));
-                    viewer::Marker { frame: Some(t.frame), position, error_m, radius: None }
+                let targets = reached.iter().map(|r| viewer::Marker {
+                    frame: Some(r.target.frame),
+                    position: r.target.position,
+                    error_m: Some(r.error_m),
+                    radius: None,
                 });
                 let spheres = c.obstacles.iter().map(|o| viewer::Marker {
                     frame: None,
@@ -181,7 +182,7 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
         maskcontrol_data::fsutil::write_text_atomic(&dir.join("prompt.txt"), &format!("{}#{}\n", request.text, features.len()))?;
         if let Some(c) = &control {
             maskcontrol_data::fsutil::write_text_atomic(&dir.join("control.json"), &c.to_json())?;
-            let report = control_report(c, &joints, request, &reports[i], &a.optimization, &optimization);
+            let report = control_report(c, &joints, &reached, request, &reports[i], &a.optimization, &optimization);
             maskcontrol_data::fsutil::write_text_atomic(&dir.join("report.json"), &serde_json::to_string_pretty(&report)?)?;
             let m = &report["metrics"];
             eprintln!(
@@ -194,8 +195,7 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
                 m["loc_err_50cm"].as_f64().unwrap_or(0.0),
                 report["iterations"]["total"]
             );
-            // The targets' errors as the viewer colours them (obstacle markers carry none).
-            let target_errors: Vec<f64> = markers.iter().filter_map(|m| m.error_m).collect();
+            let target_errors: Vec<f64> = reached.iter().map(|r| r.error_m).collect();
             hint_more_passes(c, &target_errors, &reports[i], &optimization);
         }
     }
@@ -258,24 +258,44 @@ fn hint_more_passes(control: &ControlInput, target_errors: &[f64], report: &Cont
     }
 }
 
+/// A target and where the motion put its joint: the viewer's markers, the "more passes" hint
+/// and `report.json` all read these, so they cannot disagree.
+struct Reached {
+    target: maskcontrol_eval::control::JointTarget,
+    position: [f64; 3],
+    error_m: f64,
+}
+
+/// Every target of `control` against `joints` (the frames were checked against the length
+/// when the control input was read).
+fn reached_targets(control: &ControlInput, joints: &maskcontrol_motion::Joints) -> Vec<Reached> {
+    maskcontrol_pipeline::control_eval::joint_targets(control)
+        .into_iter()
+        .map(|target| {
+            let position = joints.frames[target.frame][target.joint];
+            Reached { error_m: maskcontrol_eval::control::distance(position, target.position), position, target }
+        })
+        .collect()
+}
+
 /// `report.json`: every target's error, each objective term, iterations and seconds per stage,
 /// and the paper's metrics (reference §7.2) under `"metrics"`.
 fn control_report(
     control: &ControlInput,
     joints: &maskcontrol_motion::Joints,
+    reached: &[Reached],
     request: &Request,
     report: &ControlReport,
     args: &OptimizationArgs,
     optimization: &OptimizationConfig,
 ) -> serde_json::Value {
     use maskcontrol_eval::control::{control_errors, foot_skating_ratio, Averaging};
-    let targets = maskcontrol_pipeline::control_eval::joint_targets(control);
-    let per_target: Vec<serde_json::Value> = targets
+    let targets: Vec<_> = reached.iter().map(|r| r.target).collect();
+    let per_target: Vec<serde_json::Value> = reached
         .iter()
-        .map(|t| {
-            let reached = joints.frames[t.frame][t.joint];
-            let error = maskcontrol_eval::control::distance(reached, t.position);
-            serde_json::json!({"joint": JOINT_NAMES[t.joint], "frame": t.frame, "target": t.position, "reached": reached, "error_m": error})
+        .map(|r| {
+            let t = &r.target;
+            serde_json::json!({"joint": JOINT_NAMES[t.joint], "frame": t.frame, "target": t.position, "reached": r.position, "error_m": r.error_m})
         })
         .collect();
     let at = |threshold: f64| control_errors(joints, &targets, threshold, Averaging::PerFrame);

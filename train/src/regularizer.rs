@@ -117,6 +117,7 @@ impl RegularizerTask {
             data: config.data.clone(),
             optim: config.optim.clone(),
             loss: Default::default(),
+            finetune: None,
             run: config.run.clone(),
         };
         let shared = Shared::load(&t2m, ControlBranch::NAME, base_config.num_codes, base_config.text_dim, true, device)?;

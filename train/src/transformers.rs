@@ -78,7 +78,20 @@ pub struct T2mTrainConfig {
     pub optim: OptimSection,
     #[serde(default)]
     pub loss: T2mLoss,
+    /// `train mmm` only: continue from a trained masked transformer instead of a fresh one.
+    #[serde(default)]
+    pub finetune: Option<T2mFinetune>,
     pub run: RunSection,
+}
+
+/// Where a continued training starts.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct T2mFinetune {
+    /// A model or run folder with an `mmm` component trained on `[data] vq`'s tokenizer; its
+    /// config is the model's (so `[model]` must be empty), its weights the start. The optimiser
+    /// starts afresh: this is not `--resume`, which needs the run's own checkpoint.
+    pub from: PathBuf,
 }
 
 impl T2mTrainConfig {
@@ -89,6 +102,11 @@ impl T2mTrainConfig {
         }
         if c.loss.logit_noise.is_some_and(|v| !(v.is_finite() && v >= 0.0)) {
             return Err(TrainError::Config(format!("{origin}: [loss] logit_noise must be a standard deviation >= 0")));
+        }
+        if c.finetune.is_some() && !c.model.is_empty() {
+            return Err(TrainError::Config(format!(
+                "{origin}: a [finetune] run takes its model from the folder it starts from; remove [model]"
+            )));
         }
         Ok(c)
     }
@@ -197,8 +215,23 @@ pub const RESIDUAL_PRESETS: fn() -> Vec<(&'static str, ResidualTransformerConfig
 
 impl MmmTask {
     pub fn new(config: &T2mTrainConfig, device: &Device) -> Result<Self> {
-        let model_config: MaskTransformerConfig = config::model_from_section(&config.model, &MMM_PRESETS())?;
+        let model_config: MaskTransformerConfig = match &config.finetune {
+            Some(f) => ModelDir::open(&f.from)?.config::<MaskTransformer>()?,
+            None => config::model_from_section(&config.model, &MMM_PRESETS())?,
+        };
         let shared = Shared::load(config, MaskTransformer::NAME, model_config.num_codes, model_config.text_dim, false, device)?;
+        if let Some(f) = &config.finetune {
+            // Code ids mean nothing across tokenizers: the start must have read these very codes.
+            let start = ModelDir::open(&f.from)?.entry(MaskTransformer::NAME)?.tokenizer.clone();
+            if start.as_ref() != Some(&shared.tokenizer) {
+                return Err(TrainError::Config(format!(
+                    "[finetune] from {}: its masked transformer was trained on another tokenizer than [data] vq = {} ({})",
+                    f.from.display(),
+                    config.data.vq.display(),
+                    shared.tokenizer
+                )));
+            }
+        }
         Ok(Self { shared, model_config })
     }
 
@@ -263,7 +296,10 @@ impl Task for MmmTask {
     type Model = MaskTransformer;
 
     fn init(&self, device: &Device) -> Result<MaskTransformer> {
-        Ok(self.model_config.init(device))
+        match &self.shared.config.finetune {
+            Some(f) => Ok(ModelDir::open(&f.from)?.load_as::<MaskTransformer>(&self.model_config, device)?),
+            None => Ok(self.model_config.init(device)),
+        }
     }
 
     fn step(&self, model: &MaskTransformer, iteration: u64, seed: u64, device: &Device) -> Result<Step<MaskTransformer>> {
@@ -317,6 +353,9 @@ pub struct ResidualTask {
 
 impl ResidualTask {
     pub fn new(config: &T2mTrainConfig, device: &Device) -> Result<Self> {
+        if config.finetune.is_some() {
+            return Err(TrainError::Config("[finetune] is for train mmm; train residual starts from scratch".into()));
+        }
         let model_config: ResidualTransformerConfig = config::model_from_section(&config.model, &RESIDUAL_PRESETS())?;
         let shared = Shared::load(config, ResidualTransformer::NAME, model_config.num_codes, model_config.text_dim, false, device)?;
         if shared.train.layers != model_config.num_quantizers {
@@ -431,6 +470,16 @@ mod tests {
         let negative = text.replace("logit_noise = 0.1", "logit_noise = -0.1");
         let err = T2mTrainConfig::parse(&negative, "bad.toml").unwrap_err().to_string();
         assert!(err.contains("bad.toml") && err.contains("logit_noise"), "{err}");
+    }
+
+    #[test]
+    fn a_continued_run_takes_its_model_from_the_start_folder() {
+        let text = include_str!("../../configs/cpu/mmm-continue.toml");
+        let config = T2mTrainConfig::parse(text, "mmm-continue.toml").unwrap();
+        assert_eq!(config.finetune.map(|f| f.from), Some(PathBuf::from("models/cpu")));
+        let both = format!("[model]\npreset = \"cpu\"\n{text}");
+        let err = T2mTrainConfig::parse(&both, "both.toml").unwrap_err().to_string();
+        assert!(err.contains("both.toml") && err.contains("remove [model]"), "{err}");
     }
 
     #[test]
