@@ -43,6 +43,10 @@ pub struct T2mData {
     /// And longer than this (HumanML3D: 196, the generation canvas).
     #[serde(default = "max_frames")]
     pub max_frames: usize,
+    /// Draw the training clips so that, among the clips of one content and one 40-frame length
+    /// bucket, every style comes up equally often (`TextMotion::balance_styles`); off by default.
+    #[serde(default)]
+    pub balance_styles: bool,
 }
 
 // The length rule's bounds do not depend on the tokenizer's down-sampling.
@@ -160,7 +164,7 @@ impl Shared {
         std::fs::create_dir_all(&cache).map_err(|e| TrainError::Checkpoint(format!("{}: cannot create: {e}", cache.display())))?;
         let inner = device.clone().inner();
         let lengths = LengthRule { min_frames: config.data.min_frames, max_frames: config.data.max_frames, multiple: vq.downsampling() };
-        let train = TextMotion::load(
+        let mut train = TextMotion::load(
             &dataset,
             Split::Train,
             &normalizer,
@@ -171,6 +175,9 @@ impl Shared {
             keep_features,
             &inner,
         )?;
+        if config.data.balance_styles {
+            train.balance_styles(40);
+        }
         let val =
             TextMotion::load(&dataset, Split::Val, &normalizer, &vq, &encoder, lengths, Some(&cache.join("val")), keep_features, &inner)
                 .ok();
@@ -200,6 +207,8 @@ pub(crate) fn ids_tensor(ids: Vec<i64>, b: usize, n: usize, device: &Device) -> 
 pub struct MmmTask {
     shared: Shared,
     model_config: MaskTransformerConfig,
+    /// The trained base a `[finetune]` run continues.
+    start: Option<ModelDir>,
 }
 
 pub const MMM_PRESETS: fn() -> Vec<(&'static str, MaskTransformerConfig)> =
@@ -215,24 +224,24 @@ pub const RESIDUAL_PRESETS: fn() -> Vec<(&'static str, ResidualTransformerConfig
 
 impl MmmTask {
     pub fn new(config: &T2mTrainConfig, device: &Device) -> Result<Self> {
-        let model_config: MaskTransformerConfig = match &config.finetune {
-            Some(f) => ModelDir::open(&f.from)?.config::<MaskTransformer>()?,
+        let start = config.finetune.as_ref().map(|f| ModelDir::open(&f.from)).transpose()?;
+        let model_config: MaskTransformerConfig = match &start {
+            Some(dir) => dir.config::<MaskTransformer>()?,
             None => config::model_from_section(&config.model, &MMM_PRESETS())?,
         };
         let shared = Shared::load(config, MaskTransformer::NAME, model_config.num_codes, model_config.text_dim, false, device)?;
-        if let Some(f) = &config.finetune {
+        if let Some(dir) = &start {
             // Code ids mean nothing across tokenizers: the start must have read these very codes.
-            let start = ModelDir::open(&f.from)?.entry(MaskTransformer::NAME)?.tokenizer.clone();
-            if start.as_ref() != Some(&shared.tokenizer) {
+            if dir.trained_on(MaskTransformer::NAME)? != Some(&shared.tokenizer) {
                 return Err(TrainError::Config(format!(
                     "[finetune] from {}: its masked transformer was trained on another tokenizer than [data] vq = {} ({})",
-                    f.from.display(),
+                    dir.root.display(),
                     config.data.vq.display(),
                     shared.tokenizer
                 )));
             }
         }
-        Ok(Self { shared, model_config })
+        Ok(Self { shared, model_config, start })
     }
 
     fn corrupted(
@@ -296,8 +305,8 @@ impl Task for MmmTask {
     type Model = MaskTransformer;
 
     fn init(&self, device: &Device) -> Result<MaskTransformer> {
-        match &self.shared.config.finetune {
-            Some(f) => Ok(ModelDir::open(&f.from)?.load_as::<MaskTransformer>(&self.model_config, device)?),
+        match &self.start {
+            Some(dir) => Ok(dir.load_as::<MaskTransformer>(&self.model_config, device)?),
             None => Ok(self.model_config.init(device)),
         }
     }

@@ -287,6 +287,11 @@ impl ModelDir {
             .ok_or_else(|| model_error(&self.root.join(MANIFEST), format!("the model has no '{name}' component")))
     }
 
+    /// The tokenizer component `name` was trained on, as the manifest records it.
+    pub fn trained_on(&self, name: &str) -> Result<Option<&TokenizerRef>> {
+        Ok(self.entry(name)?.tokenizer.as_ref())
+    }
+
     pub fn has(&self, name: &str) -> bool {
         self.manifest.components.contains_key(name)
     }

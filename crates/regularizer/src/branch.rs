@@ -38,6 +38,8 @@ pub struct ControlBranch {
     pub(crate) layers: Vec<TransformerEncoderLayer>,
     /// One after each copied layer (`mid_zero_linear`).
     pub(crate) mid_zero: Vec<Linear>,
+    /// [`LogitsRegularizerConfig::branch_text`].
+    pub(crate) branch_text: bool,
 }
 
 impl LogitsRegularizerConfig {
@@ -51,6 +53,7 @@ impl LogitsRegularizerConfig {
             first_zero: zero_linear(d, device),
             layers: encoder_config(&sizes).init(device).layers,
             mid_zero: (0..sizes.num_layers).map(|_| zero_linear(d, device)).collect(),
+            branch_text: self.branch_text,
         }
     }
 }
@@ -72,12 +75,13 @@ impl ControlBranch {
     /// The injections into the base (reference §5.1 steps 2-4): `[0 ; c]` on the input
     /// sequence `x` `[b, 1 + n, latent]` and each copied layer's output through its zero
     /// linear. `signal` `[b, 4 n, channels]`; `seq_padding` `[b, 1 + n]` (the text token first).
-    pub fn injections(&self, x: Tensor<3>, seq_padding: Tensor<2, Bool>, signal: Tensor<3>) -> Injections {
+    /// `copy_input` is what the copy reads instead of `x` (`x` with the null text), if given.
+    pub fn injections(&self, x: Tensor<3>, copy_input: Option<Tensor<3>>, seq_padding: Tensor<2, Bool>, signal: Tensor<3>) -> Injections {
         let [b, len, d] = x.dims();
         let c = self.first_zero.forward(self.encoder.forward(signal));
         assert_eq!(c.dims()[1], len - 1, "the control signal has {} tokens' worth of frames for {} tokens", c.dims()[1], len - 1);
         let input = Tensor::cat(vec![Tensor::zeros([b, 1, d], &x.device()), c], 1);
-        let mut h = x + input.clone();
+        let mut h = copy_input.unwrap_or(x) + input.clone();
         let after_layer = self
             .layers
             .iter()
@@ -101,9 +105,24 @@ impl ControlBranch {
         padding: Tensor<2, Bool>,
         signal: Tensor<3>,
     ) -> Tensor<3> {
+        let (x, seq_padding, injections) = self.inject(base, embeddings, text, padding, signal);
+        base.trunk().head(base.trunk().encode(x, seq_padding, &injections), 1)
+    }
+
+    /// The base's input sequence, its padding and this branch's injections into it; the copy
+    /// reads the null text instead of `text` unless the config's `branch_text`.
+    pub fn inject(
+        &self,
+        base: &MaskTransformer,
+        embeddings: Tensor<3>,
+        text: Tensor<2>,
+        padding: Tensor<2, Bool>,
+        signal: Tensor<3>,
+    ) -> (Tensor<3>, Tensor<2, Bool>, Injections) {
+        let copy_input = (!self.branch_text).then(|| base.input_sequence(embeddings.clone(), text.zeros_like()));
         let x = base.input_sequence(embeddings, text);
         let seq_padding = MaskTransformer::sequence_padding(padding);
-        let injections = self.injections(x.clone(), seq_padding.clone(), signal);
-        base.trunk().head(base.trunk().encode(x, seq_padding, &injections), 1)
+        let injections = self.injections(x.clone(), copy_input, seq_padding.clone(), signal);
+        (x, seq_padding, injections)
     }
 }

@@ -26,6 +26,13 @@ pub struct LogitsRegularizerConfig {
     /// Stride-2 stages: frames per token is `2^down_t` (the tokenizer's 4).
     #[config(default = 2)]
     pub down_t: usize,
+    /// Whether the trainable copy reads the caption (reference: yes). Without it the copy sees
+    /// the null text that guidance's unconditional pass uses, while the frozen base still reads
+    /// the caption: on a small dataset a (caption, path) pair nearly names its training clip,
+    /// and a copy that reads the caption learns to recall clips instead of following paths
+    /// (RESULTS.md, "The regularizer recalls its training clips").
+    #[config(default = true)]
+    pub branch_text: bool,
 }
 
 impl LogitsRegularizerConfig {

@@ -198,6 +198,41 @@ mod tests {
     }
 
     #[test]
+    fn a_text_free_copy_does_not_read_the_caption() {
+        let device = Device::flex().autodiff();
+        device.seed(3);
+        let (b, n) = (2, 6);
+        let ids = Tensor::<2>::random([b, n], Distribution::Uniform(0.0, 32.0), &device).int();
+        let padding = padding_mask(&[6, 4], n, &device);
+        let texts: Vec<Tensor<2>> = (0..2).map(|_| Tensor::random([b, 384], Distribution::Normal(0.0, 1.0), &device)).collect();
+        let targets = random_targets(b, 4 * n, 0.3, 1.0, &device);
+        for reads in [true, false] {
+            let config = config().with_branch_text(reads).with_encoder_dropout(0.0);
+            let base = config.base.init(&device);
+            let mut branch = ControlBranch::from_base(&base, &config, &device);
+            let des = tokenizer(&device);
+            let signal = control_signal(&targets, current_from_ids(&des, ids.clone()), &CONTROL);
+            let emb = base.embed_ids(ids.clone());
+            let untrained = branch.logits(&base, emb.clone(), texts[0].clone(), padding.clone(), signal.clone());
+            let plain = base.forward_embeddings(emb, texts[0].clone(), padding.clone());
+            assert!(max_diff(untrained, plain) <= 1e-5, "zero layers are zero whatever the copy reads");
+            // Trained-looking zero linears, so that the copy's outputs show.
+            branch.first_zero = nudge(branch.first_zero.clone());
+            branch.mid_zero = branch.mid_zero.clone().into_iter().map(nudge).collect();
+            let after = |text: &Tensor<2>| {
+                let (_, _, inj) = branch.inject(&base, base.embed_ids(ids.clone()), text.clone(), padding.clone(), signal.clone());
+                inj.after_layer.last().expect("layers").clone()
+            };
+            let diff = (after(&texts[0]) - after(&texts[1])).abs().max().into_scalar::<f32>();
+            if reads {
+                assert!(diff > 1e-3, "the reference's copy reads the caption ({diff})");
+            } else {
+                assert!(diff <= 1e-6, "a text-free copy gives the same injections for any caption ({diff})");
+            }
+        }
+    }
+
+    #[test]
     fn gradients_reach_the_branch_and_nothing_else() {
         let device = Device::flex().autodiff();
         device.seed(2);
