@@ -212,6 +212,11 @@ fn logits_optimization_reaches_a_target_given_as_json_or_dense_and_avoids_an_obs
     assert_eq!(from_json["targets"], from_dense["targets"]);
     let iterations = from_json["iterations"]["final"].as_u64().unwrap();
     assert!(iterations > 0 && iterations <= 600);
+    // accurate: the latent to 3 cm, the feature polish to the 1 mm tolerance.
+    let (polished, _) = controlled(dir, &json, "accurate", &["--preset", "accurate"]);
+    assert!(max_err(&polished) <= 0.0011, "accurate's polish reaches 1 mm: {}", polished["metrics"]);
+    assert!(polished["iterations"]["polish"].as_u64().unwrap() >= 1, "{}", polished["iterations"]);
+    assert!(polished["optimization"]["handover"].as_f64() == Some(0.03), "{}", polished["optimization"]);
 
     // A sphere of 0.4 m around where the unconstrained pelvis passes at frame 60.
     let center = free.frames[60][0];

@@ -166,7 +166,8 @@ fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> 
         (true, true) => "regularizer".to_string(),
         (true, false) => format!("regularizer + {}", a.optimization.name()),
         (false, _) => a.optimization.name().to_string(),
-    } + &steps;
+    } + &a.optimization.polish_suffix(&config)
+        + &steps;
     let base_name = format!("base{steps}");
     let evaluator = maskcontrol_pipeline::text_motion_eval::Evaluator::load(&model, generator.device())?;
     if evaluator.is_none() {

@@ -186,14 +186,18 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
             maskcontrol_data::fsutil::write_text_atomic(&dir.join("report.json"), &serde_json::to_string_pretty(&report)?)?;
             let m = &report["metrics"];
             eprintln!(
-                "{}: {} targets: mean error {:.2} cm, worst {:.2} cm; Traj. Err. {} Loc. Err. {:.3} (50 cm); {} optimisation iterations",
+                "{}: {} targets: mean error {:.2} cm, worst {:.2} cm; Traj. Err. {} Loc. Err. {:.3} (50 cm); {} optimisation iterations{}",
                 dir.display(),
                 c.targets.len(),
                 m["avg_err_m"].as_f64().unwrap_or(0.0) * 100.0,
                 m["max_err_m"].as_f64().unwrap_or(0.0) * 100.0,
                 m["traj_err_50cm"],
                 m["loc_err_50cm"].as_f64().unwrap_or(0.0),
-                report["iterations"]["total"]
+                report["iterations"]["total"],
+                match reports[i].polish_iterations {
+                    0 => String::new(),
+                    n => format!(" + {n} polish"),
+                }
             );
             let target_errors: Vec<f64> = reached.iter().map(|r| r.error_m).collect();
             hint_more_passes(c, &target_errors, &reports[i], &optimization);
@@ -245,9 +249,17 @@ fn hint_more_passes(control: &ControlInput, target_errors: &[f64], report: &Cont
     const LOOSE_M: f64 = 0.01;
     let budget = optimization.final_iters;
     let loose = target_errors.iter().filter(|e| **e > LOOSE_M).count();
-    if loose > 0 && budget > 0 && report.final_iterations >= budget {
+    let latent_ran_out = budget > 0 && report.final_iterations >= budget;
+    let polish_ran_out = optimization.polish_iters > 0 && report.polish_iterations >= optimization.polish_iters;
+    if loose > 0 && (latent_ran_out || polish_ran_out) {
+        let polish = match optimization.polish_iters {
+            0 => " and `--polish-iters 200` a decoder-free last touch".to_string(),
+            n => format!(" (and `--polish-iters {}` the polish)", 2 * n),
+        };
         eprintln!(
-            "note: {loose} target(s) beyond 1 cm after all {budget} final passes; `--final-iters {}` gives the optimisation more room{}",
+            "note: {loose} target(s) beyond 1 cm after {} final passes and {} polish iterations; `--final-iters {}` gives the optimisation more room{polish}{}",
+            report.final_iterations,
+            report.polish_iterations,
             2 * budget,
             if control.weights.bones > 0.0 {
                 ", and `\"weights\": {\"bones\": 0}` in the control file lets the bones stretch towards the targets"
@@ -321,13 +333,15 @@ fn control_report(
         "iterations": {
             "per_step": report.step_iterations,
             "final": report.final_iterations,
+            "polish": report.polish_iterations,
             "total": report.step_iterations.iter().sum::<usize>() + report.final_iterations,
         },
         "seconds": {
             "generation": s.generation,
             "step_optimization": s.step_optimization,
             "final_optimization": s.final_optimization,
-            "total": s.generation + s.step_optimization + s.final_optimization,
+            "polish": s.polish,
+            "total": s.total(),
         },
         "metrics": {
             "traj_err_50cm": e50.traj_err,

@@ -84,8 +84,9 @@ pub enum PresetArg {
     Balanced,
     /// 80 L-BFGS passes: what paper-medium's 600 AdamW iterations reach.
     Medium,
-    /// 250 L-BFGS passes: every target within 1 cm also on requests far from the text (a 1.5 m
-    /// circle, a hand above the head), in a sixth of paper-accurate's passes.
+    /// Up to 250 L-BFGS passes until every target is within 3 cm, then a decoder-free polish of
+    /// the features: every target within 1 mm, also on requests far from the text (a 1.5 m
+    /// circle, a hand above the head, a sharp turn, a zigzag).
     Accurate,
     /// The paper's fast: 100 iterations on the final latent.
     PaperFast,
@@ -123,6 +124,17 @@ pub struct OptimizationArgs {
     /// Iterations on the final latent [default: the preset's].
     #[arg(long)]
     pub final_iters: Option<usize>,
+    /// Iterations of the decoder-free polish of the decoded features after the final latent
+    /// (root and joint-position channels, smoothed over neighbouring frames; each costs about a
+    /// hundredth of a decoder pass; 0: none, as the reference) [default: the preset's, 200 for
+    /// accurate, else 0].
+    #[arg(long)]
+    pub polish_iters: Option<usize>,
+    /// With a polish: the final latent stops once every target is within this many metres and
+    /// the polish takes it down to --tolerance (0: the latent runs to --tolerance itself)
+    /// [default: the preset's, 0.03 for accurate].
+    #[arg(long)]
+    pub handover: Option<f64>,
     /// AdamW learning rate (the per-step stage, and the final one unless it runs L-BFGS)
     /// [default: 0.06, the paper's].
     #[arg(long)]
@@ -160,6 +172,15 @@ impl OptimizationArgs {
         let mut c = self.preset.preset().map_or_else(OptimizationConfig::off, OptimizationConfig::preset);
         c.step_iters = self.step_iters.unwrap_or(c.step_iters);
         c.final_iters = self.final_iters.unwrap_or(c.final_iters);
+        c.polish_iters = self.polish_iters.unwrap_or(c.polish_iters);
+        if let Some(h) = self.handover {
+            if !(h.is_finite() && h >= 0.0) {
+                bail!("--handover must be a number of metres >= 0");
+            }
+            c.handover = (h > 0.0).then_some(h);
+        } else if c.polish_iters > 0 && c.handover.is_none() && self.polish_iters.is_some() {
+            c.handover = Some(maskcontrol_control::ACCURATE_HANDOVER_M);
+        }
         c.adam.lr = self.lr.unwrap_or(c.adam.lr);
         c.adam.lr_final = self.lr_final.or(c.adam.lr_final);
         match self.final_optimizer {
@@ -182,6 +203,19 @@ impl OptimizationArgs {
     pub fn name(&self) -> &'static str {
         self.preset.preset().map_or("off", Preset::name)
     }
+
+    /// What a row name adds when `config`'s polish departs from the preset's (`, no polish`,
+    /// `, polish 200`), so tables of both stay readable.
+    pub fn polish_suffix(&self, config: &OptimizationConfig) -> String {
+        let preset = self.preset.preset().map(OptimizationConfig::preset);
+        let (iters, handover) = preset.map_or((0, None), |p| (p.polish_iters, p.handover));
+        match (config.polish_iters, config.handover) {
+            (n, h) if n == iters && h == handover => String::new(),
+            (0, _) => ", no polish".to_string(),
+            (n, Some(h)) => format!(", polish {n} from {:.1} cm", h * 100.0),
+            (n, None) => format!(", polish {n}"),
+        }
+    }
 }
 
 /// What a row or curve name adds for a number of unmasking steps other than the sampler's
@@ -196,5 +230,5 @@ pub fn steps_suffix(steps: usize) -> String {
 
 /// Total optimisation iterations one batch of `config` runs at most.
 pub fn planned_iterations(config: &OptimizationConfig, steps: usize) -> u64 {
-    (config.step_iters * steps + config.final_iters) as u64
+    (config.step_iters * steps + config.final_iters + config.polish_iters) as u64
 }

@@ -40,9 +40,10 @@ impl AdamSettings {
 /// the final latent, by L-BFGS, with pass budgets chosen on the validation split (RESULTS.md,
 /// "L-BFGS on the final latent"): `fast` reaches what `paper-fast` reaches, `balanced`
 /// accurate-level precision on the evaluation protocol (targets from a clip's own motion),
-/// `medium` what `paper-medium` reaches, and `accurate` every target within 1 cm on requests
-/// far from what the text gives (circles, a hand above the head), in a sixth of
-/// `paper-accurate`'s passes.
+/// `medium` what `paper-medium` reaches, and `accurate` every target within 1 mm, also on
+/// requests far from what the text gives (circles, a hand above the head, a sharp turn, a
+/// zigzag), by running the latent until every target is within 3 cm and polishing the decoded
+/// features from there ([`crate::polish_features`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Preset {
@@ -52,7 +53,8 @@ pub enum Preset {
     Balanced,
     /// `MEDIUM_PASSES` L-BFGS passes on the final latent.
     Medium,
-    /// `ACCURATE_PASSES` L-BFGS passes on the final latent.
+    /// At most `ACCURATE_PASSES` L-BFGS passes on the final latent, until every target is
+    /// within `ACCURATE_HANDOVER_M`; then at most `ACCURATE_POLISH_ITERS` of the feature polish.
     Accurate,
     /// The paper's fast: no per-step optimisation, 100 AdamW iterations on the final latent.
     PaperFast,
@@ -71,10 +73,17 @@ pub const BALANCED_PASSES: usize = 40;
 /// The validation split reached `paper-medium`'s Avg. Err. (pelvis and cross) from 68 passes;
 /// rounded up.
 pub const MEDIUM_PASSES: usize = 80;
-/// Every target within 1 cm on the far requests of RESULTS.md (a 1.5 m circle, a hand above
-/// the head while walking), but for a sharp zigzag, which needs the reference's objective
-/// (bone weight 0) and 600; and within 17 s at the paper's sizes on 2 cores (issue 18's bar).
+/// The most final-latent passes of `accurate`: within 17 s at the paper's sizes on 2 cores
+/// (issue 18's bar). The latent alone left a 90° turn and a sharp zigzag beyond 1 cm at this
+/// budget; with the polish every far request of RESULTS.md meets 1 mm.
 pub const ACCURATE_PASSES: usize = 250;
+/// The feature polish's budget in `accurate`: what the latent leaves closes in a few dozen
+/// iterations, each about a hundredth of a decoder pass.
+pub const ACCURATE_POLISH_ITERS: usize = 200;
+/// Where `accurate`'s final latent hands over to the polish (metres): chosen on the validation
+/// split over 1 and 3 cm (RESULTS.md, "A decoder-free polish"): the same precision, FID and
+/// skating, a third of the passes at 3 cm.
+pub const ACCURATE_HANDOVER_M: f64 = 0.03;
 
 impl Preset {
     pub const ALL: [Preset; 7] =
@@ -109,6 +118,15 @@ impl Preset {
         }
     }
 
+    /// Iterations of the feature polish after the final latent: `accurate` only (the others keep
+    /// what their pass budgets were chosen for, the `paper-*` ones the reference's method).
+    pub fn polish_iters(self) -> usize {
+        match self {
+            Preset::Accurate => ACCURATE_POLISH_ITERS,
+            _ => 0,
+        }
+    }
+
     /// L-BFGS for the final latent, or `None` for the paper's AdamW.
     pub fn lbfgs(self) -> Option<LbfgsSettings> {
         match self {
@@ -134,21 +152,51 @@ pub struct OptimizationConfig {
     /// applies to the per-step stage only) and `final_iters` counts its decoder passes.
     #[serde(default)]
     pub lbfgs: Option<LbfgsSettings>,
+    /// Iterations of the decoder-free polish of the decoded features after the final latent
+    /// ([`crate::polish_features`]; 0: none, the reference's behaviour).
+    #[serde(default)]
+    pub polish_iters: usize,
+    /// With a polish, the final latent stops once every target is within this distance
+    /// (metres) and the polish takes the rest down to `tolerance`: the latent's slow tail is
+    /// what costs the passes, and a polish that moves the joints a centimetre or two leaves the
+    /// motion as natural as the latent's (RESULTS.md, "A decoder-free polish"). `None`: the
+    /// latent runs to `tolerance` itself.
+    #[serde(default)]
+    pub handover: Option<f64>,
 }
 
 impl OptimizationConfig {
     /// No optimisation at all (the regularizer or the base alone).
     pub fn off() -> Self {
-        Self { step_iters: 0, final_iters: 0, adam: AdamSettings::default(), temperature: 1.0, tolerance: Some(1e-3), lbfgs: None }
+        Self {
+            step_iters: 0,
+            final_iters: 0,
+            adam: AdamSettings::default(),
+            temperature: 1.0,
+            tolerance: Some(1e-3),
+            lbfgs: None,
+            polish_iters: 0,
+            handover: None,
+        }
     }
 
     pub fn preset(preset: Preset) -> Self {
         let (step_iters, final_iters) = preset.schedule();
-        Self { step_iters, final_iters, lbfgs: preset.lbfgs(), ..Self::off() }
+        let handover = (preset.polish_iters() > 0).then_some(ACCURATE_HANDOVER_M);
+        Self { step_iters, final_iters, lbfgs: preset.lbfgs(), polish_iters: preset.polish_iters(), handover, ..Self::off() }
+    }
+
+    /// The settings of the final-latent stage: stopping at the handover distance when a polish
+    /// follows.
+    pub fn latent_stage(&self) -> Self {
+        match (self.polish_iters, self.handover, self.tolerance) {
+            (1.., Some(handover), Some(tol)) => Self { tolerance: Some(tol.max(handover)), ..*self },
+            _ => *self,
+        }
     }
 
     pub fn is_off(&self) -> bool {
-        self.step_iters == 0 && self.final_iters == 0
+        self.step_iters == 0 && self.final_iters == 0 && self.polish_iters == 0
     }
 }
 
@@ -164,6 +212,22 @@ mod tests {
         assert!((falling.lr_at(0, 11) - 0.3).abs() < 1e-12 && (falling.lr_at(10, 11) - 0.03).abs() < 1e-12);
         assert!((falling.lr_at(5, 11) - (0.3f64 * 0.03).sqrt()).abs() < 1e-12, "halfway: the geometric mean");
         assert_eq!(falling.lr_at(0, 1), 0.3, "a one-iteration stage keeps lr");
+    }
+
+    #[test]
+    fn the_latent_hands_over_to_the_polish_only_when_one_follows() {
+        let accurate = OptimizationConfig::preset(Preset::Accurate);
+        assert_eq!((accurate.polish_iters, accurate.handover), (ACCURATE_POLISH_ITERS, Some(ACCURATE_HANDOVER_M)));
+        assert_eq!(accurate.latent_stage().tolerance, Some(ACCURATE_HANDOVER_M), "the latent stops at the handover");
+        let no_polish = OptimizationConfig { polish_iters: 0, ..accurate };
+        assert_eq!(no_polish.latent_stage().tolerance, Some(1e-3), "without a polish the latent runs to the tolerance");
+        let tight = OptimizationConfig { tolerance: Some(0.05), ..accurate };
+        assert_eq!(tight.latent_stage().tolerance, Some(0.05), "a handover never tightens a looser tolerance");
+        let exhaustive = OptimizationConfig { tolerance: None, ..accurate };
+        assert_eq!(exhaustive.latent_stage().tolerance, None, "no tolerance: every pass runs, as the reference");
+        for p in [Preset::Fast, Preset::Balanced, Preset::Medium, Preset::PaperFast, Preset::PaperMedium, Preset::PaperAccurate] {
+            assert_eq!(OptimizationConfig::preset(p).polish_iters, 0, "{}: no polish", p.name());
+        }
     }
 
     #[test]

@@ -16,7 +16,8 @@
 //! term, each weighted. The reference runs a fresh-state AdamW at every stage (lr 0.06, betas
 //! (0.5, 0.9), epsilon 1e-8, weight decay 1e-6; §6.2, §9 item 6), kept in the `paper-*`
 //! presets; the others run L-BFGS on the final latent ([`LbfgsSettings`]), which reaches the
-//! paper's precision in a sixth to a tenth of the decoder passes. A sample stops when every target
+//! paper's precision in a sixth to a tenth of the decoder passes, and `accurate` ends with a
+//! decoder-free polish of the decoded features ([`polish_features`], ours). A sample stops when every target
 //! is within the tolerance and the other terms are zero, so its result does not depend on the
 //! batch it ran in.
 
@@ -24,8 +25,10 @@ mod config;
 mod lbfgs;
 mod objective;
 mod optimize;
+mod polish;
 
-pub use config::{AdamSettings, OptimizationConfig, Preset};
+pub use config::{AdamSettings, OptimizationConfig, Preset, ACCURATE_HANDOVER_M};
 pub use lbfgs::LbfgsSettings;
 pub use objective::{Objective, Sphere, TermValues, Weights};
 pub use optimize::{optimize_latent, ErrorTrace, LogitsOptimization, Progress, StageReport};
+pub use polish::{polish_features, OWN_FRAME_SHARE, POSITION_CHANNELS, SMOOTHING_FRAMES};

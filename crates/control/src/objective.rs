@@ -21,6 +21,15 @@ pub struct Sphere {
     pub joints: Vec<usize>,
 }
 
+/// The length of each bone (joint to parent) `[b, frames, 21]` of joints `[b, frames, 22, 3]`.
+pub(crate) fn bone_lengths(joints: &Tensor<4>) -> Tensor<3> {
+    let [b, f, j, _] = joints.dims();
+    let parents: Vec<i64> = PARENTS[1..].iter().map(|p| *p as i64).collect();
+    let index = Tensor::<1, Int>::from_data(TensorData::new(parents, [j - 1]), &joints.device());
+    let children = joints.clone().narrow(2, 1, j - 1);
+    (children - joints.clone().select(2, index)).square().sum_dim(3).clamp_min(1e-12).sqrt().reshape([b, f, j - 1])
+}
+
 /// The weight of each term in the summed loss.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -100,7 +109,7 @@ impl Objective {
     }
 
     /// `[b, frames]` 1 inside each sample's length.
-    fn frame_weights(&self, frames: usize, device: &Device) -> Tensor<2> {
+    pub(crate) fn frame_weights(&self, frames: usize, device: &Device) -> Tensor<2> {
         let v: Vec<f32> = self.lengths.iter().flat_map(|l| (0..frames).map(move |f| if f < *l { 1.0 } else { 0.0 })).collect();
         Tensor::from_data(TensorData::new(v, [self.batch(), frames]), device)
     }
@@ -167,17 +176,19 @@ impl Objective {
 
     /// Mean over valid frames and the 21 bones of `(length - HumanML3D's length)^2` per sample.
     fn bone_term(&self, joints: &Tensor<4>) -> Tensor<1> {
-        let [b, f, j, _] = joints.dims();
-        let device = joints.device();
-        let parents: Vec<i64> = PARENTS[1..].iter().map(|p| *p as i64).collect();
-        let index = Tensor::<1, Int>::from_data(TensorData::new(parents, [j - 1]), &device);
-        let children = joints.clone().narrow(2, 1, j - 1);
-        let lengths = (children - joints.clone().select(2, index)).square().sum_dim(3).clamp_min(1e-12).sqrt().reshape([b, f, j - 1]);
+        let j = joints.dims()[2];
         let reference: Vec<f32> = HUMANML3D_BONE_LENGTHS[1..].iter().map(|l| *l as f32).collect();
-        let reference = Tensor::<1>::from_data(TensorData::new(reference, [j - 1]), &device).reshape([1, 1, j - 1]);
-        let w = self.frame_weights(f, &device).reshape([b, f, 1]);
+        let reference = Tensor::<1>::from_data(TensorData::new(reference, [j - 1]), &joints.device()).reshape([1, 1, j - 1]);
+        self.bone_deviation(joints, reference)
+    }
+
+    /// Mean over valid frames and the 21 bones of `(length - reference)^2` per sample, the
+    /// reference `[1 or b, 1 or frames, 21]`.
+    pub(crate) fn bone_deviation(&self, joints: &Tensor<4>, reference: Tensor<3>) -> Tensor<1> {
+        let [b, f, j, _] = joints.dims();
+        let w = self.frame_weights(f, &joints.device()).reshape([b, f, 1]);
         let count = (w.clone().reshape([b, f]).sum_dim(1).reshape([b]) * (j - 1) as f64).clamp_min(1.0);
-        ((lengths - reference).square() * w).reshape([b, f * (j - 1)]).sum_dim(1).reshape([b]) / count
+        ((bone_lengths(joints) - reference).square() * w).reshape([b, f * (j - 1)]).sum_dim(1).reshape([b]) / count
     }
 
     /// The weighted per-sample loss `[b]` of `joints` `[b, frames, 22, 3]`, and its terms.

@@ -326,7 +326,7 @@ pub fn run(
                 let r = &m.report;
                 Errors {
                     iterations: r.step_iterations.iter().sum::<usize>() + r.final_iterations,
-                    seconds: r.seconds.generation + r.seconds.step_optimization + r.seconds.final_optimization,
+                    seconds: r.seconds.total(),
                     ..errors(c, &recover_from_ric(&m.features))
                 }
             })

@@ -10,7 +10,9 @@ use std::time::Instant;
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
-use maskcontrol_control::{optimize_latent, ErrorTrace, LogitsOptimization, Objective, OptimizationConfig, StageReport, TermValues};
+use maskcontrol_control::{
+    optimize_latent, polish_features, ErrorTrace, LogitsOptimization, Objective, OptimizationConfig, StageReport, TermValues,
+};
 use maskcontrol_mmm::generate::{
     generate_residual, padding_mask, unmask, BaseOutput, GenerationConfig, MaskedModel, NoHook, Sampling, StepHook,
 };
@@ -53,6 +55,9 @@ pub struct ControlReport {
     pub step_iterations: Vec<usize>,
     /// Iterations on the final latent.
     pub final_iterations: usize,
+    /// Iterations of the feature polish after it (0 when off, or when the latent met every
+    /// target: the polish's first evaluation alone counts 1).
+    pub polish_iterations: usize,
     /// The objective's terms on the returned motion.
     pub terms: TermValues,
     pub seconds: Seconds,
@@ -68,6 +73,14 @@ pub struct Seconds {
     pub generation: f64,
     pub step_optimization: f64,
     pub final_optimization: f64,
+    /// The decoder-free polish of the decoded features.
+    pub polish: f64,
+}
+
+impl Seconds {
+    pub fn total(&self) -> f64 {
+        self.generation + self.step_optimization + self.final_optimization + self.polish
+    }
 }
 
 /// Requests per forward pass: they do not influence each other, this only bounds memory.
@@ -209,9 +222,13 @@ impl Generator {
             let generation_seconds = clock.elapsed().as_secs_f64() - step_seconds;
             let (latent, last) = match optimization.final_iters {
                 0 => (latent, StageReport::default()),
-                _ => optimize_latent(&self.decode, latent, &objective, optimization, &mut *progress),
+                _ => optimize_latent(&self.decode, latent, &objective, &optimization.latent_stage(), &mut *progress),
             };
             let raw = self.decode.raw_features(latent);
+            let (raw, polish) = match optimization.polish_iters {
+                0 => (raw, StageReport::default()),
+                _ => polish_features(raw, &objective, optimization, &mut *progress),
+            };
             let terms = objective.evaluate(recover_from_ric(raw.clone())).terms;
             let features = self.crop(floats(raw)?, chunk)?;
             let share = 1.0 / chunk.len() as f64;
@@ -223,11 +240,13 @@ impl Generator {
                         step_iterations: steps.iter().map(|r| r.iterations[k]).collect(),
                         final_iterations: last.iterations.get(k).copied().unwrap_or(0),
                         final_trace: last.traces.get(k).cloned().unwrap_or_default(),
+                        polish_iterations: polish.iterations.get(k).copied().unwrap_or(0),
                         terms: terms[k].clone(),
                         seconds: Seconds {
                             generation: generation_seconds * share,
                             step_optimization: step_seconds * share,
                             final_optimization: last.seconds * share,
+                            polish: polish.seconds * share,
                         },
                     },
                 });
