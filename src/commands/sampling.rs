@@ -132,7 +132,8 @@ pub struct OptimizationArgs {
     pub polish_iters: Option<usize>,
     /// With a polish: the final latent stops once every target is within this many metres and
     /// the polish takes it down to --tolerance (0: the latent runs to --tolerance itself)
-    /// [default: the preset's, 0.03 for accurate].
+    /// [default: the preset's, 0.03 for accurate; 0.03 too where --polish-iters adds a polish
+    /// to a preset without one].
     #[arg(long)]
     pub handover: Option<f64>,
     /// AdamW learning rate (the per-step stage, and the final one unless it runs L-BFGS)

@@ -28,7 +28,7 @@
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
-use maskcontrol_motion::tensor::recover_from_ric;
+use maskcontrol_motion::tensor::{recover_from_ric, root_facing};
 use maskcontrol_motion::{FEATURE_DIM, NUM_JOINTS};
 
 use crate::lbfgs::minimize_lbfgs;
@@ -73,43 +73,65 @@ fn smoothing_kernel(frames: usize, sigma: f64, device: &Device) -> Tensor<2> {
     Tensor::from_data(TensorData::new(k, [frames, frames]), device)
 }
 
-/// The root's facing per frame as `(cos, sin)` `[b, frames, 1]` of the angle
-/// `recover_from_ric` rotates by.
-fn facing(raw: &Tensor<3>) -> (Tensor<3>, Tensor<3>) {
-    let [b, frames, _] = raw.dims();
-    let rate = raw.clone().narrow(2, 0, 1);
-    let shifted = Tensor::cat(vec![Tensor::zeros([b, 1, 1], &raw.device()), rate.narrow(1, 0, frames - 1)], 1);
-    let angle = shifted.cumsum(1) * 2.0;
-    (angle.clone().cos(), angle.sin())
+/// What the correction of one batch needs besides `z`, computed once: the smoothing, the
+/// root's facing (the polish leaves it as decoded) and which frames' root offsets are free.
+struct Correction {
+    kernel: Tensor<2>,
+    /// `(cos, sin)` `[b, frames - 1, 1]` of frames 1.. (see `apply`).
+    facing: (Tensor<3>, Tensor<3>),
+    /// `[1, frames, 1]`: 0 at frame 0, 1 after.
+    after_start: Tensor<3>,
 }
 
-/// `raw` `[b, frames, 263]` (de-normalised features) with the smoothed correction `z`
-/// `[b, frames, 66]` applied (see the module doc).
-fn corrected(raw: Tensor<3>, kernel: Tensor<2>, z: Tensor<3>) -> Tensor<3> {
-    let [b, frames, _] = raw.dims();
-    let device = z.device();
-    let smooth = kernel.unsqueeze::<3>().expand([b, frames, frames]).matmul(z);
-    // Root offsets -> the local velocities that integrate to them: frame t's velocity moves
-    // frame t + 1, turned by frame t + 1's facing. Frame 0's offset is held at zero: the path
-    // moves by `d_t - d_0`, and a free `d_0` would shift every frame after it.
-    let after_start = Tensor::<1>::from_data(TensorData::new((0..frames).map(|t| f32::from(t > 0)).collect::<Vec<_>>(), [frames]), &device);
-    let offset = smooth.clone().narrow(2, 0, 2) * after_start.reshape([1, frames, 1]);
-    let step = offset.clone().narrow(1, 1, frames - 1) - offset.narrow(1, 0, frames - 1);
-    let (cos, sin) = facing(&raw);
-    let (cos, sin) = (cos.narrow(1, 1, frames - 1), sin.narrow(1, 1, frames - 1));
-    let (dx, dz) = (step.clone().narrow(2, 0, 1), step.narrow(2, 1, 1));
-    let velocity = Tensor::cat(vec![dx.clone() * cos.clone() + dz.clone() * sin.clone(), dz * cos - dx * sin], 2);
-    let velocity = Tensor::cat(vec![velocity, Tensor::zeros([b, 1, 2], &device)], 1);
-    let delta = Tensor::cat(
-        vec![
-            Tensor::zeros([b, frames, 1], &device),
-            velocity,
-            smooth.narrow(2, 2, CORRECTION_CHANNELS - 2),
-            Tensor::zeros([b, frames, FEATURE_DIM - POSITION_CHANNELS], &device),
-        ],
-        2,
-    );
-    raw + delta
+impl Correction {
+    fn new(raw: &Tensor<3>) -> Self {
+        let frames = raw.dims()[1];
+        let device = raw.device();
+        let (cos, sin) = root_facing(raw);
+        let after_start: Vec<f32> = (0..frames).map(|t| f32::from(t > 0)).collect();
+        Correction {
+            kernel: smoothing_kernel(frames, SMOOTHING_FRAMES, &device),
+            facing: (cos.narrow(1, 1, frames - 1), sin.narrow(1, 1, frames - 1)),
+            after_start: Tensor::<1>::from_data(TensorData::new(after_start, [frames]), &device).reshape([1, frames, 1]),
+        }
+    }
+
+    /// The same on the autodiff device, for the optimisation's passes.
+    fn autodiff(&self) -> Self {
+        let (cos, sin) = &self.facing;
+        Correction {
+            kernel: self.kernel.clone().autodiff(),
+            facing: (cos.clone().autodiff(), sin.clone().autodiff()),
+            after_start: self.after_start.clone().autodiff(),
+        }
+    }
+
+    /// `raw` `[b, frames, 263]` (de-normalised features) with the smoothed correction `z`
+    /// `[b, frames, 66]` applied (see the module doc).
+    fn apply(&self, raw: Tensor<3>, z: Tensor<3>) -> Tensor<3> {
+        let [b, frames, _] = raw.dims();
+        let device = z.device();
+        let smooth = self.kernel.clone().unsqueeze::<3>().expand([b, frames, frames]).matmul(z);
+        // Root offsets -> the local velocities that integrate to them: frame t's velocity moves
+        // frame t + 1, turned by frame t + 1's facing. Frame 0's offset is held at zero: the
+        // path moves by `d_t - d_0`, and a free `d_0` would shift every frame after it.
+        let offset = smooth.clone().narrow(2, 0, 2) * self.after_start.clone();
+        let step = offset.clone().narrow(1, 1, frames - 1) - offset.narrow(1, 0, frames - 1);
+        let (cos, sin) = self.facing.clone();
+        let (dx, dz) = (step.clone().narrow(2, 0, 1), step.narrow(2, 1, 1));
+        let velocity = Tensor::cat(vec![dx.clone() * cos.clone() + dz.clone() * sin.clone(), dz * cos - dx * sin], 2);
+        let velocity = Tensor::cat(vec![velocity, Tensor::zeros([b, 1, 2], &device)], 1);
+        let delta = Tensor::cat(
+            vec![
+                Tensor::zeros([b, frames, 1], &device),
+                velocity,
+                smooth.narrow(2, 2, CORRECTION_CHANNELS - 2),
+                Tensor::zeros([b, frames, FEATURE_DIM - POSITION_CHANNELS], &device),
+            ],
+            2,
+        );
+        raw + delta
+    }
 }
 
 /// Move the raw features `[b, frames, 263]` so that their joints meet `objective`, by at most
@@ -120,7 +142,8 @@ pub fn polish_features(raw: Tensor<3>, objective: &Objective, config: &Optimizat
     assert_eq!(dim, FEATURE_DIM, "raw features [b, frames, 263]");
     let raw = raw.detach();
     let device = raw.device();
-    let kernel = smoothing_kernel(frames, SMOOTHING_FRAMES, &device);
+    let correction = Correction::new(&raw);
+    let (taped_raw, taped_correction) = (raw.clone().autodiff(), correction.autodiff());
     let settings = LbfgsSettings { first_step: FIRST_STEP, ..config.lbfgs.unwrap_or_default() };
     // The bones keep their decoded lengths (see the module doc).
     let decoded_bones = bone_lengths(&recover_from_ric(raw.clone())).autodiff();
@@ -131,7 +154,7 @@ pub fn polish_features(raw: Tensor<3>, objective: &Objective, config: &Optimizat
         Objective { weights: objective.weights.iter().map(|w| Weights { bones: 0.0, ..*w }).collect(), ..objective.clone() };
     let pass = |z: Tensor<3>| {
         let leaf = z.autodiff().require_grad();
-        let joints = recover_from_ric(corrected(raw.clone().autodiff(), kernel.clone().autodiff(), leaf.clone()));
+        let joints = recover_from_ric(taped_correction.apply(taped_raw.clone(), leaf.clone()));
         let evaluation = without_bones.evaluate(joints.clone());
         let bones = without_bones.bone_deviation(&joints, decoded_bones.clone()) * bone_weights.clone();
         let loss = evaluation.loss + bones;
@@ -142,7 +165,7 @@ pub fn polish_features(raw: Tensor<3>, objective: &Objective, config: &Optimizat
     };
     let start = Tensor::zeros([b, frames, CORRECTION_CHANNELS], &device);
     let (z, report) = minimize_lbfgs(start, config.polish_iters, config, &settings, objective, pass, progress);
-    (corrected(raw, kernel, z), report)
+    (correction.apply(raw, z), report)
 }
 
 #[cfg(test)]

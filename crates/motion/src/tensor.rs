@@ -22,8 +22,7 @@ pub fn recover_from_ric(features: Tensor<3>) -> Tensor<4> {
         }
         Tensor::cat(vec![Tensor::zeros([batch, 1, c], &device), x.narrow(1, 0, frames - 1)], 1)
     };
-    let half_angle = shifted(features.clone().narrow(2, 0, 1)).cumsum(1); // [b, t, 1]
-    let (cos, sin) = ((half_angle.clone() * 2.0).cos(), (half_angle * 2.0).sin());
+    let (cos, sin) = root_facing(&features);
 
     // Un-rotate a field of (x, z) pairs by the root turn of each frame.
     let unrotate = |x: Tensor<3>, z: Tensor<3>| -> (Tensor<3>, Tensor<3>) {
@@ -41,6 +40,20 @@ pub fn recover_from_ric(features: Tensor<3>) -> Tensor<4> {
     let (x, z) = unrotate(column(0), column(2));
     let joints = Tensor::stack::<4>(vec![x + root_x, column(1), z + root_z], 3);
     Tensor::cat(vec![root, joints], 2)
+}
+
+/// The root's facing per frame, `(cos 2a, sin 2a)` `[batch, frames, 1]`, where the half angle
+/// `a` of frame t integrates the root's rotation velocities of frames < t: the turn
+/// [`recover_from_ric`] rotates each frame's root velocity and joint positions by.
+pub fn root_facing(features: &Tensor<3>) -> (Tensor<3>, Tensor<3>) {
+    let [batch, frames, _] = features.dims();
+    let rate = features.clone().narrow(2, 0, 1);
+    let shifted = match frames {
+        1 => Tensor::zeros([batch, 1, 1], &features.device()),
+        _ => Tensor::cat(vec![Tensor::zeros([batch, 1, 1], &features.device()), rate.narrow(1, 0, frames - 1)], 1),
+    };
+    let angle = shifted.cumsum(1) * 2.0;
+    (angle.clone().cos(), angle.sin())
 }
 
 /// The statistics of a [`Normalizer`] as `[1, 1, 263]` tensors, for `x * std + mean`.
