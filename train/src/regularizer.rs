@@ -33,6 +33,12 @@ pub struct RegularizerLoss {
     /// Weight of the L1 control loss through the differentiable expectation ("Motion
     /// Consistency Loss").
     pub ctrl: f64,
+    /// Decode the control loss's joints from the expectation embedding plus the ground-truth
+    /// residual layers' codes, instead of the base layer alone (the reference). At generation the
+    /// residual layers are added to whatever base codes the branch picked, and with dense targets
+    /// they move the motion off its path (RESULTS.md, "The residual layers undo a third").
+    #[serde(default)]
+    pub residual: bool,
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
@@ -55,6 +61,15 @@ pub struct ControlSection {
     /// the motion back (RESULTS.md, "The pelvis regularizer"). 0 is the reference's corruption.
     #[serde(default)]
     pub wrong_visible: f64,
+    /// The share of the samples whose visible codes are the ones the branch itself draws from a
+    /// blank sequence with the same targets (one Gumbel-max draw per token, as the sampler's
+    /// first step commits codes), in the scheduled-sampling way; labels stay the ground truth.
+    /// Not in the reference. Trained only on ground-truth visible codes, which agree with the
+    /// targets, the branch steers a blank sequence but not one holding its own earlier picks
+    /// (RESULTS.md, "The pelvis regularizer: what more unmasking steps do to it"). Costs one more
+    /// forward pass of base and branch and one decode per batch. 0 is the reference's corruption.
+    #[serde(default)]
+    pub own_visible: f64,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -159,14 +174,24 @@ impl RegularizerTask {
         let input = self.blank_some(input, &padding, &mut || rng.random::<f64>());
         let input = self.contradict_some(input, batch, &mut || rng.random::<f64>());
         let targets = self.targets(batch, &mut || rng.random::<f64>(), device);
-        let signal = control_signal(&targets, current_from_ids(des, input.clone()), &self.model_config.joints);
         // No text dropout: the reference trains the branch with the model in eval mode.
         let text = batch.text_tensor(self.shared.train.dim, device);
+        let input = self.own_some(frozen, branch, (input, &padding, &text), &targets, &mut || rng.random::<f64>());
+        let signal = control_signal(&targets, current_from_ids(des, input.clone()), &self.model_config.joints);
         let logits = branch.logits(base, base.embed_ids(input), text, padding.clone(), signal);
-        let joints = des.joints_of_logits(logits.clone(), None, &padding, 1.0, None);
+        let residual = (self.config.loss.residual && self.shared.train.layers > 1).then(|| self.residual_latent(des, batch, device));
+        let joints = des.joints_of_logits(logits.clone(), residual.as_ref(), &padding, 1.0, None);
         let l1 = control_l1(joints, &targets);
         let (ce, accuracy) = cross_entropy(logits, labels);
         (ce, accuracy, l1, targets)
+    }
+
+    /// The ground-truth residual layers' codes of `batch`, summed, `[b, n, code_dim]`.
+    fn residual_latent(&self, des: &DifferentiableExpectation, batch: &Batch, device: &Device) -> Tensor<3> {
+        let (b, n, layers) = (batch.size(), batch.n, self.shared.train.layers);
+        let ids: Vec<Tensor<2, Int>> =
+            (1..layers).map(|l| Tensor::from_data(TensorData::new(batch.layer(l, layers, 0), [b, n]), device)).collect();
+        des.code_latent(&ids, 1)
     }
 
     /// `input` `[b, n]` with every non-pad token of a `full_mask` share of the samples masked.
@@ -192,6 +217,39 @@ impl RegularizerTask {
         let truth = batch.layer(0, self.shared.train.layers, self.model_config.base.pad_id() as i64);
         let codes = self.model_config.base.num_codes as i64;
         contradict_samples(&mut ids, &truth, &batch.lens, codes, share, uniform);
+        Tensor::from_data(TensorData::new(ids, [b, n]), &device)
+    }
+
+    /// `input` `[b, n]` with the visible codes of an `own_visible` share of the samples replaced
+    /// by the codes `branch` draws for them from a blank sequence (the mask id at every non-pad
+    /// position, P the codebook mean) with the same text and targets.
+    fn own_some(
+        &self,
+        frozen: (&MaskTransformer, &DifferentiableExpectation),
+        branch: &ControlBranch,
+        (input, padding, text): (Tensor<2, Int>, &Tensor<2, Bool>, &Tensor<2>),
+        targets: &ControlTargets,
+        uniform: &mut dyn FnMut() -> f64,
+    ) -> Tensor<2, Int> {
+        let share = self.config.control.own_visible;
+        if share <= 0.0 {
+            return input;
+        }
+        let [b, n] = input.dims();
+        let chosen: Vec<bool> = (0..b).map(|_| uniform() < share).collect();
+        if !chosen.contains(&true) {
+            return input;
+        }
+        let (base, des) = frozen;
+        let device = input.device();
+        let blank = mask_samples(input.clone(), padding, &vec![true; b], self.model_config.base.mask_id());
+        let signal = control_signal(targets, current_from_ids(des, blank.clone()), &self.model_config.joints);
+        let logits = branch.logits(base, base.embed_ids(blank), text.clone(), padding.clone(), signal).detach();
+        let codes = logits.dims()[2];
+        let logits = logits.into_data().convert::<f32>().try_to_vec::<f32>().expect("floats");
+        let own = gumbel_max(&logits, codes, uniform);
+        let mut ids = input.into_data().convert::<i64>().try_to_vec::<i64>().expect("ints");
+        take_own_codes(&mut ids, &own, &chosen, codes as i64);
         Tensor::from_data(TensorData::new(ids, [b, n]), &device)
     }
 
@@ -223,6 +281,31 @@ fn contradict_samples(ids: &mut [i64], truth: &[i64], lens: &[usize], codes: i64
             let i = k * n + p;
             if ids[i] < codes && uniform() < 0.5 {
                 ids[i] = truth[other * n + p];
+            }
+        }
+    }
+}
+
+/// One draw per row of `logits` (rows of `codes` values) from `softmax(row)`: the argmax of
+/// the row plus Gumbel noise `-ln(-ln u)`.
+fn gumbel_max(logits: &[f32], codes: usize, uniform: &mut dyn FnMut() -> f64) -> Vec<i64> {
+    logits
+        .chunks(codes)
+        .map(|row| {
+            let noisy = row.iter().map(|l| *l as f64 - (-uniform().clamp(1e-12, 1.0 - 1e-12).ln()).ln());
+            noisy.enumerate().fold((0, f64::NEG_INFINITY), |best, (i, v)| if v > best.1 { (i, v) } else { best }).0 as i64
+        })
+        .collect()
+}
+
+/// Every visible code (below `codes`) of the `chosen` samples of `ids` (`[b, n]` flat) becomes
+/// the code at the same place in `own`; mask and pad ids stay.
+fn take_own_codes(ids: &mut [i64], own: &[i64], chosen: &[bool], codes: i64) {
+    let n = ids.len() / chosen.len();
+    for (k, _) in chosen.iter().enumerate().filter(|(_, c)| **c) {
+        for i in k * n..(k + 1) * n {
+            if ids[i] < codes {
+                ids[i] = own[i];
             }
         }
     }
@@ -337,5 +420,42 @@ mod tests {
         contradict_samples(&mut ids, &truth, &[3, 2], 10, 0.5, &mut || draws.next().unwrap());
         assert_eq!(ids, vec![4, 10, 3, 4, 5, 11]);
         assert!(draws.next().is_none(), "one draw per sample and one per visible shared position");
+    }
+
+    #[test]
+    fn the_committed_regularizer_configs_parse() {
+        for (name, text) in [
+            ("regularizer.toml", include_str!("../../configs/cpu/regularizer.toml")),
+            ("regularizer-pelvis.toml", include_str!("../../configs/cpu/regularizer-pelvis.toml")),
+            ("regularizer-pelvis-text-free.toml", include_str!("../../configs/cpu/regularizer-pelvis-text-free.toml")),
+            ("regularizer-pelvis-own.toml", include_str!("../../configs/cpu/regularizer-pelvis-own.toml")),
+            ("regularizer-pelvis-residual.toml", include_str!("../../configs/cpu/regularizer-pelvis-residual.toml")),
+            ("paper/regularizer.toml", include_str!("../../configs/paper/regularizer.toml")),
+        ] {
+            let c = RegularizerTrainConfig::parse(text, name).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(c.control.own_visible > 0.0, name.contains("own"), "{name}");
+            assert_eq!(c.loss.residual, name.contains("residual"), "{name}");
+        }
+    }
+
+    #[test]
+    fn a_sample_taking_its_own_codes_keeps_its_masks_and_padding() {
+        // Codes below 10, 10 the mask id, 11 the pad id; sample 0 is chosen, sample 1 is not.
+        let mut ids = vec![1i64, 10, 3, 4, 5, 11];
+        take_own_codes(&mut ids, &[7, 7, 7, 8, 8, 8], &[true, false], 10);
+        assert_eq!(ids, vec![7, 10, 7, 4, 5, 11]);
+    }
+
+    #[test]
+    fn gumbel_max_draws_follow_the_softmax() {
+        // Two codes with logits ln 3 and 0: the first is drawn three times in four.
+        let mut rng = generator(1, 0, Stream::Model);
+        let row = [3f32.ln(), 0.0];
+        let logits: Vec<f32> = row.iter().copied().cycle().take(2 * 4000).collect();
+        let draws = gumbel_max(&logits, 2, &mut || rng.random::<f64>());
+        let first = draws.iter().filter(|d| **d == 0).count() as f64 / draws.len() as f64;
+        assert!((first - 0.75).abs() < 0.03, "share of the first code {first}");
+        // A dominant logit always wins.
+        assert_eq!(gumbel_max(&[0.0, 50.0, 0.0], 3, &mut || rng.random::<f64>()), vec![1]);
     }
 }

@@ -26,6 +26,9 @@ use maskcontrol_pipeline::tensors::ints;
 use maskcontrol_pipeline::text::TextEncoder;
 use maskcontrol_pipeline::LengthRule;
 
+/// The length buckets of `[data] balance_styles`: 40 frames, two seconds, ten tokens.
+pub const STYLE_BUCKET_FRAMES: usize = 40;
+
 /// One training sample: a motion's tokens and the captions that describe it.
 #[derive(Clone, Debug)]
 pub struct Sample {
@@ -191,30 +194,27 @@ impl TextMotion {
 /// `bucket_frames`) keeps its size as total weight, split equally among its styles, and each
 /// style's share equally among its clips.
 fn style_weights(clips: &[(&str, usize)], bucket_frames: usize) -> Vec<f64> {
-    let key = |(name, frames): &(&str, usize)| {
-        let mut parts = name.split('_');
-        let content = parts.nth(1).unwrap_or("").to_string();
-        let style = parts.next().unwrap_or("").to_string();
-        ((content, frames / bucket_frames.max(1)), style)
-    };
-    let mut group: HashMap<(String, usize), usize> = HashMap::new();
-    let mut styled: HashMap<((String, usize), String), usize> = HashMap::new();
-    for c in clips {
-        let (g, style) = key(c);
-        *group.entry(g.clone()).or_default() += 1;
-        *styled.entry((g, style)).or_default() += 1;
-    }
-    let mut styles: HashMap<(String, usize), usize> = HashMap::new();
-    for (g, _) in styled.keys() {
-        *styles.entry(g.clone()).or_default() += 1;
-    }
-    clips
+    type Group = (String, usize);
+    let keys: Vec<(Group, String)> = clips
         .iter()
-        .map(|c| {
-            let (g, style) = key(c);
-            group[&g] as f64 / (styles[&g] * styled[&(g, style)]) as f64
+        .map(|(name, frames)| {
+            let mut parts = name.split('_');
+            let content = parts.nth(1).unwrap_or("").to_string();
+            let style = parts.next().unwrap_or("").to_string();
+            ((content, frames / bucket_frames.max(1)), style)
         })
-        .collect()
+        .collect();
+    let mut group: HashMap<&Group, usize> = HashMap::new();
+    let mut styled: HashMap<(&Group, &str), usize> = HashMap::new();
+    for (g, style) in &keys {
+        *group.entry(g).or_default() += 1;
+        *styled.entry((g, style.as_str())).or_default() += 1;
+    }
+    let mut styles: HashMap<&Group, usize> = HashMap::new();
+    for (g, _) in styled.keys() {
+        *styles.entry(g).or_default() += 1;
+    }
+    keys.iter().map(|(g, style)| group[g] as f64 / (styles[g] * styled[&(g, style.as_str())]) as f64).collect()
 }
 
 impl Batch {
@@ -305,7 +305,7 @@ mod tests {
             ("d_walk_brisk_001", 120),
             ("d_bow_normal_001", 190),
         ];
-        let w = style_weights(&clips, 40);
+        let w = style_weights(&clips, STYLE_BUCKET_FRAMES);
         // The long-walk bucket (160..199 frames) keeps its weight of 4, half each style.
         assert!((w[0] + w[1] + w[2] - 2.0).abs() < 1e-12);
         assert!((w[3] - 2.0).abs() < 1e-12);
@@ -313,6 +313,6 @@ mod tests {
         // Alone in its group, a clip keeps weight 1; another content is another group.
         assert_eq!((w[4], w[5]), (1.0, 1.0));
         // Names without a style: one style per group, every clip weight 1.
-        assert_eq!(style_weights(&[("000001", 100), ("000002", 104)], 40), vec![1.0, 1.0]);
+        assert_eq!(style_weights(&[("000001", 100), ("000002", 104)], STYLE_BUCKET_FRAMES), vec![1.0, 1.0]);
     }
 }

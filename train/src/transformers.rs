@@ -176,7 +176,7 @@ impl Shared {
             &inner,
         )?;
         if config.data.balance_styles {
-            train.balance_styles(40);
+            train.balance_styles(crate::t2m::STYLE_BUCKET_FRAMES);
         }
         let val =
             TextMotion::load(&dataset, Split::Val, &normalizer, &vq, &encoder, lengths, Some(&cache.join("val")), keep_features, &inner)

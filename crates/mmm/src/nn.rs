@@ -144,6 +144,14 @@ impl Trunk {
         Tensor::cat(parts, 1)
     }
 
+    /// `x`, an [`Self::input_sequence`], with its text token replaced by `cond_emb(text)`: the
+    /// same sequence for another caption without running `input_process` again.
+    pub fn with_text(&self, x: Tensor<3>, text: Tensor<2>) -> Tensor<3> {
+        let [b, len, d] = x.dims();
+        let cond = self.cond_emb.forward(text).reshape([b, 1, d]);
+        Tensor::cat(vec![cond, x.slice([0..b, 1..len])], 1)
+    }
+
     /// The encoder layers, in order (the regularizer copies them).
     pub fn layers(&self) -> &[TransformerEncoderLayer] {
         &self.encoder.layers

@@ -119,8 +119,9 @@ impl ControlBranch {
         padding: Tensor<2, Bool>,
         signal: Tensor<3>,
     ) -> (Tensor<3>, Tensor<2, Bool>, Injections) {
-        let copy_input = (!self.branch_text).then(|| base.input_sequence(embeddings.clone(), text.zeros_like()));
+        let null_text = (!self.branch_text).then(|| text.zeros_like());
         let x = base.input_sequence(embeddings, text);
+        let copy_input = null_text.map(|null| base.trunk().with_text(x.clone(), null));
         let seq_padding = MaskTransformer::sequence_padding(padding);
         let injections = self.injections(x.clone(), copy_input, seq_padding.clone(), signal);
         (x, seq_padding, injections)
