@@ -7,10 +7,12 @@ use std::path::Path;
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use maskcontrol_mmm::masking::{cross_entropy, LossTokens};
+use maskcontrol_mmm::noise::{categorical, softmax};
 use maskcontrol_mmm::{MaskTransformer, MaskTransformerConfig};
 use maskcontrol_motion::tensor::recover_from_ric;
 use maskcontrol_motion::FEATURE_DIM;
 use maskcontrol_pipeline::model_dir::{copy_component, set_base, set_text_encoder, write_component, Component, ModelDir};
+use maskcontrol_pipeline::tensors::{floats, ints};
 use maskcontrol_regularizer::masks::sample_masks;
 use maskcontrol_regularizer::signal::current_from_ids;
 use maskcontrol_regularizer::{control_signal, ControlBranch, ControlMode, ControlTargets, LogitsRegularizerConfig};
@@ -62,8 +64,8 @@ pub struct ControlSection {
     #[serde(default)]
     pub wrong_visible: f64,
     /// The share of the samples whose visible codes are the ones the branch itself draws from a
-    /// blank sequence with the same targets (one Gumbel-max draw per token, as the sampler's
-    /// first step commits codes), in the scheduled-sampling way; labels stay the ground truth.
+    /// blank sequence with the same targets (one draw per token from its softmax, as the
+    /// sampler's first step commits codes), in the scheduled-sampling way; labels stay the ground truth.
     /// Not in the reference. Trained only on ground-truth visible codes, which agree with the
     /// targets, the branch steers a blank sequence but not one holding its own earlier picks
     /// (RESULTS.md, "The pelvis regularizer: what more unmasking steps do to it"). Costs one more
@@ -167,23 +169,23 @@ impl RegularizerTask {
         batch: &Batch,
         rng: &mut rand_chacha::ChaCha8Rng,
         device: &Device,
-    ) -> (Tensor<1>, Tensor<1>, Tensor<1>, ControlTargets) {
+    ) -> Result<(Tensor<1>, Tensor<1>, Tensor<1>, ControlTargets)> {
         let (base, des) = frozen;
         let (input, labels, padding) =
             corrupted(batch, self.shared.train.layers, &self.model_config.base, LossTokens::All, &mut || rng.random::<f64>(), device);
         let input = self.blank_some(input, &padding, &mut || rng.random::<f64>());
-        let input = self.contradict_some(input, batch, &mut || rng.random::<f64>());
+        let input = self.contradict_some(input, batch, &mut || rng.random::<f64>())?;
         let targets = self.targets(batch, &mut || rng.random::<f64>(), device);
         // No text dropout: the reference trains the branch with the model in eval mode.
         let text = batch.text_tensor(self.shared.train.dim, device);
-        let input = self.own_some(frozen, branch, (input, &padding, &text), &targets, &mut || rng.random::<f64>());
+        let input = self.own_some(frozen, branch, (input, &padding, &text), &targets, &mut || rng.random::<f64>())?;
         let signal = control_signal(&targets, current_from_ids(des, input.clone()), &self.model_config.joints);
         let logits = branch.logits(base, base.embed_ids(input), text, padding.clone(), signal);
         let residual = (self.config.loss.residual && self.shared.train.layers > 1).then(|| self.residual_latent(des, batch, device));
         let joints = des.joints_of_logits(logits.clone(), residual.as_ref(), &padding, 1.0, None);
         let l1 = control_l1(joints, &targets);
         let (ce, accuracy) = cross_entropy(logits, labels);
-        (ce, accuracy, l1, targets)
+        Ok((ce, accuracy, l1, targets))
     }
 
     /// The ground-truth residual layers' codes of `batch`, summed, `[b, n, code_dim]`.
@@ -206,18 +208,18 @@ impl RegularizerTask {
 
     /// `input` `[b, n]` with visible codes of a `wrong_visible` share of the samples taken from
     /// the next sample's ground truth.
-    fn contradict_some(&self, input: Tensor<2, Int>, batch: &Batch, uniform: &mut dyn FnMut() -> f64) -> Tensor<2, Int> {
+    fn contradict_some(&self, input: Tensor<2, Int>, batch: &Batch, uniform: &mut dyn FnMut() -> f64) -> Result<Tensor<2, Int>> {
         let share = self.config.control.wrong_visible;
         if share <= 0.0 || batch.size() < 2 {
-            return input;
+            return Ok(input);
         }
         let [b, n] = input.dims();
         let device = input.device();
-        let mut ids = input.into_data().convert::<i64>().try_to_vec::<i64>().expect("ints");
+        let mut ids = ints(input)?;
         let truth = batch.layer(0, self.shared.train.layers, self.model_config.base.pad_id() as i64);
         let codes = self.model_config.base.num_codes as i64;
         contradict_samples(&mut ids, &truth, &batch.lens, codes, share, uniform);
-        Tensor::from_data(TensorData::new(ids, [b, n]), &device)
+        Ok(Tensor::from_data(TensorData::new(ids, [b, n]), &device))
     }
 
     /// `input` `[b, n]` with the visible codes of an `own_visible` share of the samples replaced
@@ -230,15 +232,15 @@ impl RegularizerTask {
         (input, padding, text): (Tensor<2, Int>, &Tensor<2, Bool>, &Tensor<2>),
         targets: &ControlTargets,
         uniform: &mut dyn FnMut() -> f64,
-    ) -> Tensor<2, Int> {
+    ) -> Result<Tensor<2, Int>> {
         let share = self.config.control.own_visible;
         if share <= 0.0 {
-            return input;
+            return Ok(input);
         }
         let [b, n] = input.dims();
         let chosen: Vec<bool> = (0..b).map(|_| uniform() < share).collect();
         if !chosen.contains(&true) {
-            return input;
+            return Ok(input);
         }
         let (base, des) = frozen;
         let device = input.device();
@@ -246,11 +248,10 @@ impl RegularizerTask {
         let signal = control_signal(targets, current_from_ids(des, blank.clone()), &self.model_config.joints);
         let logits = branch.logits(base, base.embed_ids(blank), text.clone(), padding.clone(), signal).detach();
         let codes = logits.dims()[2];
-        let logits = logits.into_data().convert::<f32>().try_to_vec::<f32>().expect("floats");
-        let own = gumbel_max(&logits, codes, uniform);
-        let mut ids = input.into_data().convert::<i64>().try_to_vec::<i64>().expect("ints");
+        let own = draw_codes(&floats(logits)?, codes, uniform);
+        let mut ids = ints(input)?;
         take_own_codes(&mut ids, &own, &chosen, codes as i64);
-        Tensor::from_data(TensorData::new(ids, [b, n]), &device)
+        Ok(Tensor::from_data(TensorData::new(ids, [b, n]), &device))
     }
 
     /// The control L1 of the ground-truth base-layer codes of `batch`, decoded as the
@@ -286,16 +287,10 @@ fn contradict_samples(ids: &mut [i64], truth: &[i64], lens: &[usize], codes: i64
     }
 }
 
-/// One draw per row of `logits` (rows of `codes` values) from `softmax(row)`: the argmax of
-/// the row plus Gumbel noise `-ln(-ln u)`.
-fn gumbel_max(logits: &[f32], codes: usize, uniform: &mut dyn FnMut() -> f64) -> Vec<i64> {
-    logits
-        .chunks(codes)
-        .map(|row| {
-            let noisy = row.iter().map(|l| *l as f64 - (-uniform().clamp(1e-12, 1.0 - 1e-12).ln()).ln());
-            noisy.enumerate().fold((0, f64::NEG_INFINITY), |best, (i, v)| if v > best.1 { (i, v) } else { best }).0 as i64
-        })
-        .collect()
+/// One draw per row of `logits` (rows of `codes` values) from `softmax(row)`, by the sampler's
+/// own inverse-CDF draw (one uniform per row rather than Gumbel-max's one per code).
+fn draw_codes(logits: &[f32], codes: usize, uniform: &mut dyn FnMut() -> f64) -> Vec<i64> {
+    logits.chunks(codes).map(|row| categorical(&softmax(row, 1.0), uniform()) as i64).collect()
 }
 
 /// Every visible code (below `codes`) of the `chosen` samples of `ids` (`[b, n]` flat) becomes
@@ -334,7 +329,7 @@ impl Task for RegularizerTask {
     fn step(&self, model: &ControlBranch, iteration: u64, seed: u64, device: &Device) -> Result<Step<ControlBranch>> {
         let batch = self.shared.train.random_batch(&mut generator(seed, iteration, Stream::Data), self.shared.config.data.batch_size);
         let mut rng = generator(seed, iteration, Stream::Model);
-        let (ce, accuracy, l1, _) = self.losses((&self.base, &self.des), model, &batch, &mut rng, device);
+        let (ce, accuracy, l1, _) = self.losses((&self.base, &self.des), model, &batch, &mut rng, device)?;
         let loss = ce.clone() * self.config.loss.xent + l1.clone() * self.config.loss.ctrl;
         Ok(Step { loss, logs: vec![("accuracy", accuracy), ("cross_entropy", ce.detach()), ("control_l1", l1.detach())], after: None })
     }
@@ -349,7 +344,7 @@ impl Task for RegularizerTask {
         let mut rng = generator(0, 0, Stream::Model);
         let (mut ce, mut acc, mut l1, mut floor, mut count) = (0.0, 0.0, 0.0, 0.0, 0.0);
         for batch in val.fixed_batches(32) {
-            let (c, a, l, targets) = self.losses((&base, &des), &model, &batch, &mut rng, &inner);
+            let (c, a, l, targets) = self.losses((&base, &des), &model, &batch, &mut rng, &inner)?;
             let w = batch.size() as f64;
             floor += self.true_codes_l1(&des, &batch, &targets, &inner) * w;
             ce += c.into_scalar::<f32>() as f64 * w;
@@ -430,6 +425,7 @@ mod tests {
             ("regularizer-pelvis-text-free.toml", include_str!("../../configs/cpu/regularizer-pelvis-text-free.toml")),
             ("regularizer-pelvis-own.toml", include_str!("../../configs/cpu/regularizer-pelvis-own.toml")),
             ("regularizer-pelvis-residual.toml", include_str!("../../configs/cpu/regularizer-pelvis-residual.toml")),
+            ("regularizer-pelvis-synthetic.toml", include_str!("../../configs/cpu/regularizer-pelvis-synthetic.toml")),
             ("paper/regularizer.toml", include_str!("../../configs/paper/regularizer.toml")),
         ] {
             let c = RegularizerTrainConfig::parse(text, name).unwrap_or_else(|e| panic!("{name}: {e}"));
@@ -447,15 +443,15 @@ mod tests {
     }
 
     #[test]
-    fn gumbel_max_draws_follow_the_softmax() {
+    fn drawn_codes_follow_the_softmax() {
         // Two codes with logits ln 3 and 0: the first is drawn three times in four.
         let mut rng = generator(1, 0, Stream::Model);
         let row = [3f32.ln(), 0.0];
         let logits: Vec<f32> = row.iter().copied().cycle().take(2 * 4000).collect();
-        let draws = gumbel_max(&logits, 2, &mut || rng.random::<f64>());
+        let draws = draw_codes(&logits, 2, &mut || rng.random::<f64>());
         let first = draws.iter().filter(|d| **d == 0).count() as f64 / draws.len() as f64;
         assert!((first - 0.75).abs() < 0.03, "share of the first code {first}");
         // A dominant logit always wins.
-        assert_eq!(gumbel_max(&[0.0, 50.0, 0.0], 3, &mut || rng.random::<f64>()), vec![1]);
+        assert_eq!(draw_codes(&[0.0, 50.0, 0.0], 3, &mut || rng.random::<f64>()), vec![1]);
     }
 }
