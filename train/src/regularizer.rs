@@ -24,7 +24,7 @@ use crate::config::{self, OptimSection, RunSection};
 use crate::harness::{self, RunOptions, Step, Task, TrainSummary};
 use crate::rng::{generator, Stream};
 use crate::t2m::Batch;
-use crate::transformers::{corrupted, Shared, T2mData, T2mTrainConfig};
+use crate::transformers::{corrupted, ids_tensor, Shared, T2mData, T2mTrainConfig};
 use crate::{Result, TrainError};
 
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
@@ -191,8 +191,7 @@ impl RegularizerTask {
     /// The ground-truth residual layers' codes of `batch`, summed, `[b, n, code_dim]`.
     fn residual_latent(&self, des: &DifferentiableExpectation, batch: &Batch, device: &Device) -> Tensor<3> {
         let (b, n, layers) = (batch.size(), batch.n, self.shared.train.layers);
-        let ids: Vec<Tensor<2, Int>> =
-            (1..layers).map(|l| Tensor::from_data(TensorData::new(batch.layer(l, layers, 0), [b, n]), device)).collect();
+        let ids: Vec<Tensor<2, Int>> = (1..layers).map(|l| ids_tensor(batch.layer(l, layers, 0), b, n, device)).collect();
         des.code_latent(&ids, 1)
     }
 
@@ -219,7 +218,7 @@ impl RegularizerTask {
         let truth = batch.layer(0, self.shared.train.layers, self.model_config.base.pad_id() as i64);
         let codes = self.model_config.base.num_codes as i64;
         contradict_samples(&mut ids, &truth, &batch.lens, codes, share, uniform);
-        Ok(Tensor::from_data(TensorData::new(ids, [b, n]), &device))
+        Ok(ids_tensor(ids, b, n, &device))
     }
 
     /// `input` `[b, n]` with the visible codes of an `own_visible` share of the samples replaced
@@ -251,7 +250,7 @@ impl RegularizerTask {
         let own = draw_codes(&floats(logits)?, codes, uniform);
         let mut ids = ints(input)?;
         take_own_codes(&mut ids, &own, &chosen, codes as i64);
-        Ok(Tensor::from_data(TensorData::new(ids, [b, n]), &device))
+        Ok(ids_tensor(ids, b, n, &device))
     }
 
     /// The control L1 of the ground-truth base-layer codes of `batch`, decoded as the
@@ -259,8 +258,7 @@ impl RegularizerTask {
     /// control loss can reach without the residual layers.
     fn true_codes_l1(&self, des: &DifferentiableExpectation, batch: &Batch, targets: &ControlTargets, device: &Device) -> f64 {
         let (b, n) = (batch.size(), batch.n);
-        let ids = batch.layer(0, self.shared.train.layers, 0);
-        let ids = Tensor::<2, Int>::from_data(TensorData::new(ids, [b, n]), device);
+        let ids = ids_tensor(batch.layer(0, self.shared.train.layers, 0), b, n, device);
         let padding = maskcontrol_mmm::generate::padding_mask(&batch.lens, n, device);
         let latent = maskcontrol_rvq::expectation::zero_padding(des.code_latent(&[ids], 0), &padding);
         control_l1(des.joints(latent), targets).into_scalar::<f32>() as f64
