@@ -135,3 +135,26 @@ fn plot_draws_the_committed_reports_and_refuses_a_broken_one() {
     let o = maskcontrol(&["plot", "convergence", path_str(&fast), "--out", path_str(&out)]);
     assert_clean_failure(&o, "control-fast-test.json");
 }
+
+/// `eval table` on two committed reports: one table grouped by protocol, the ground-truth row
+/// the two share once per protocol; a file that is no report is refused by name.
+#[test]
+fn eval_table_merges_committed_reports() {
+    let dir = tempfile::tempdir().unwrap();
+    let results = repo().join("docs/results");
+    let (off, fast) = (results.join("full-table-test-off.json"), results.join("full-table-test-fast.json"));
+    let out = dir.path().join("table.md");
+    let o = maskcontrol(&["eval", "table", path_str(&off), path_str(&fast), "--out", path_str(&out)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = std::fs::read_to_string(&out).unwrap();
+    let rows: Vec<&str> = table.lines().skip(2).collect();
+    // Per protocol: ground truth, regularizer, base (off), regularizer + fast.
+    assert_eq!(rows.len(), 8 * 4, "{table}");
+    assert!(rows[0].starts_with("| pelvis | ground truth |") && rows[3].starts_with("| pelvis | regularizer + fast |"), "{table}");
+    assert_eq!(rows.iter().filter(|r| r.contains("| ground truth |")).count(), 8, "{table}");
+    let broken = dir.path().join("broken.json");
+    std::fs::write(&broken, "{\"rows\": 3}").unwrap();
+    let o = maskcontrol(&["eval", "table", path_str(&off), path_str(&broken), "--out", path_str(&dir.path().join("no.md"))]);
+    assert_clean_failure(&o, "broken.json");
+    assert!(!dir.path().join("no.md").exists());
+}

@@ -203,7 +203,7 @@ fn logits_optimization_reaches_a_target_given_as_json_or_dense_and_avoids_an_obs
     maskcontrol_data::npy::write_f32(&dense, &[120, 22, 3], &data).unwrap();
 
     let max_err = |r: &serde_json::Value| r["metrics"]["max_err_m"].as_f64().unwrap();
-    let (off, free) = controlled(dir, &json, "off", &["--preset", "off"]);
+    let (off, free) = controlled(dir, &json, "off", &["--preset", "off", "--no-regularizer"]);
     let (from_json, a) = controlled(dir, &json, "json", &["--preset", "medium"]);
     let (from_dense, b) = controlled(dir, &dense, "dense", &["--preset", "medium"]);
     assert!(max_err(&off) > 0.2, "the text alone does not put the pelvis there ({} m)", max_err(&off));

@@ -21,6 +21,10 @@ pub struct ControlArgs {
     /// Skip the base-alone reference row.
     #[arg(long)]
     no_base: bool,
+    /// Leave the model folder's Logits Regularizer out of the controlled row (the ablation
+    /// "regularizer off"; the base row never has it).
+    #[arg(long)]
+    no_regularizer: bool,
     #[arg(long, value_enum, default_value_t = SplitArg::Test)]
     split: SplitArg,
     /// Clips per protocol: the first N usable clips of a fixed shuffle of the split.
@@ -117,6 +121,17 @@ pub enum Eval {
         #[command(flatten)]
         sampler: SamplerArgs,
     },
+    /// One Markdown table from several `eval control --json` reports: their rows grouped by
+    /// protocol (in the order the protocols first appear), a row that several reports share
+    /// (the ground truth) once.
+    Table {
+        /// `eval control --json` reports.
+        #[arg(required = true)]
+        reports: Vec<PathBuf>,
+        /// The Markdown file to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 pub fn run(cmd: Eval, backend: Option<Backend>) -> Result<()> {
@@ -125,7 +140,31 @@ pub fn run(cmd: Eval, backend: Option<Backend>) -> Result<()> {
         Eval::Control { io, args } => control(io, &args, backend),
         Eval::TextMotion { io, split } => text_motion(io, split, backend),
         Eval::WalkSpeed { io, split, seeds, sampler } => walk_speed(io, split, seeds, sampler.config()?, backend),
+        Eval::Table { reports, out } => table(&reports, &out),
     }
+}
+
+fn table(reports: &[PathBuf], out: &std::path::Path) -> Result<()> {
+    let mut rows: Vec<Row> = Vec::new();
+    for path in reports {
+        let text = maskcontrol_data::fsutil::read_text(path)?;
+        #[derive(serde::Deserialize)]
+        struct Report {
+            rows: Vec<Row>,
+        }
+        let report: Report =
+            serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: not an `eval control --json` report ({e})", path.display()))?;
+        for row in report.rows {
+            if !rows.iter().any(|r| r.protocol == row.protocol && r.name == row.name && r.clips == row.clips) {
+                rows.push(row);
+            }
+        }
+    }
+    let protocols = super::plot::protocols_in(rows.iter().map(|r| &r.protocol));
+    let grouped: Vec<Row> = protocols.iter().flat_map(|p| rows.iter().filter(|r| &r.protocol == p).cloned().collect::<Vec<_>>()).collect();
+    maskcontrol_data::fsutil::write_text_atomic(out, &markdown_table(&grouped))?;
+    println!("{} rows from {} reports into {}", grouped.len(), reports.len(), out.display());
+    Ok(())
 }
 
 /// The model folder, the dataset and a generator on the chosen backend.
@@ -157,12 +196,16 @@ fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> 
         "--plot draws the final-latent convergence curves, and this schedule has no final-latent iterations"
     );
     let (model, dataset, generator) = load(&io, backend)?;
-    if generator.regularizer_joints().is_none() && config.is_off() {
-        anyhow::bail!("{}: the model folder has no Logits Regularizer and --preset is off: nothing to evaluate", model.display());
+    let regularize = generator.regularizer_joints().is_some() && !a.no_regularizer;
+    if !regularize && config.is_off() {
+        anyhow::bail!(
+            "{}: no Logits Regularizer (the folder has none, or --no-regularizer) and --preset is off: nothing to evaluate",
+            model.display()
+        );
     }
     // Rows say what departs from the paper's sampler, so tables of several runs stay readable.
     let steps = steps_suffix(generation.steps);
-    let control_name = match (generator.regularizer_joints().is_some(), config.is_off()) {
+    let control_name = match (regularize, config.is_off()) {
         (true, true) => "regularizer".to_string(),
         (true, false) => format!("regularizer + {}", a.optimization.name()),
         (false, _) => a.optimization.name().to_string(),
@@ -188,8 +231,18 @@ fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> 
             clips = cases.len();
             let runs = cases.len().div_ceil(32) as u64;
             let bar = super::progress_bar(runs * planned_iterations(&config, generation.steps), "optimisation iterations");
-            let report =
-                control_eval::run(&generator, p, cases, seed, &generation, &config, !a.no_base, evaluator.as_ref(), &mut |n| bar.inc(n))?;
+            let report = control_eval::run(
+                &generator,
+                p,
+                cases,
+                seed,
+                &generation,
+                &config,
+                regularize,
+                !a.no_base,
+                evaluator.as_ref(),
+                &mut |n| bar.inc(n),
+            )?;
             bar.finish_and_clear();
             let label = |name: &str| if a.repeats > 1 { format!("{name} (repeat {r})") } else { name.to_string() };
             let mut add = |name: &str, s: &Summary| {
@@ -301,7 +354,7 @@ fn protocols(list: &str) -> Result<Vec<maskcontrol_pipeline::control_eval::Proto
 
 /// One row of the results table: the keys scripts read (means over the repeats), and with
 /// several repeats the 95 % interval of each (`ci95`).
-#[derive(serde::Serialize)]
+#[derive(serde::Serialize, serde::Deserialize, Clone)]
 struct Row {
     name: String,
     protocol: String,
@@ -317,7 +370,7 @@ struct Row {
     loc_err_50cm: f64,
     avg_err_m: f64,
     seconds_per_sample: f64,
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(skip_serializing_if = "Option::is_none", default)]
     ci95: Option<serde_json::Value>,
 }
 

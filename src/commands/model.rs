@@ -17,6 +17,10 @@ pub enum Model {
         from: Vec<PathBuf>,
         #[arg(long)]
         out: PathBuf,
+        /// Store these components' weights in half precision (comma-separated: residual,
+        /// regularizer, evaluator); loading widens them to f32.
+        #[arg(long, value_delimiter = ',')]
+        half: Vec<String>,
     },
     /// What a model folder holds; checks its weight hashes and that its transformers were
     /// trained on its tokenizer.
@@ -34,8 +38,8 @@ pub enum Model {
 
 pub fn run(cmd: Model) -> Result<()> {
     match cmd {
-        Model::Pack { from, out } => {
-            let packed = pack(&from, &out)?;
+        Model::Pack { from, out, half } => {
+            let packed = pack(&from, &out, &half)?;
             let size: u64 = walk_size(&out);
             println!("packed {} into {} ({:.1} MB)", packed.join(", "), out.display(), size as f64 / 1e6);
         }

@@ -107,7 +107,8 @@ pub fn rows_of(path: &Path, report: &Value) -> Result<Vec<Row>> {
     Ok(out)
 }
 
-fn protocols_in<'a>(names: impl Iterator<Item = &'a String>) -> Vec<String> {
+/// The distinct names, in the order they first appear.
+pub fn protocols_in<'a>(names: impl Iterator<Item = &'a String>) -> Vec<String> {
     let mut seen: Vec<String> = Vec::new();
     for n in names {
         if !seen.contains(n) {

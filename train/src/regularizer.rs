@@ -419,6 +419,7 @@ mod tests {
     fn the_committed_regularizer_configs_parse() {
         for (name, text) in [
             ("regularizer.toml", include_str!("../../configs/cpu/regularizer.toml")),
+            ("regularizer-text-free.toml", include_str!("../../configs/cpu/regularizer-text-free.toml")),
             ("regularizer-pelvis.toml", include_str!("../../configs/cpu/regularizer-pelvis.toml")),
             ("regularizer-pelvis-text-free.toml", include_str!("../../configs/cpu/regularizer-pelvis-text-free.toml")),
             ("regularizer-pelvis-own.toml", include_str!("../../configs/cpu/regularizer-pelvis-own.toml")),

@@ -289,8 +289,8 @@ impl Reference<'_> {
     }
 }
 
-/// Generate every case (seed `seed + k` for case k) with the model's control and
-/// `optimization`, and with the base alone when `with_base`.
+/// Generate every case (seed `seed + k` for case k) with `optimization`, through the model's
+/// regularizer when `regularize` (and it has one), and with the base alone when `with_base`.
 #[allow(clippy::too_many_arguments)]
 pub fn run(
     generator: &Generator,
@@ -299,6 +299,7 @@ pub fn run(
     seed: u64,
     config: &GenerationConfig,
     optimization: &OptimizationConfig,
+    regularize: bool,
     with_base: bool,
     evaluator: Option<&Evaluator>,
     progress: &mut dyn FnMut(u64),
@@ -333,7 +334,7 @@ pub fn run(
             .collect();
         Ok((summary(&per_case, reference.as_ref().map(|r| r.scores(&features))), per_case, traces))
     };
-    let (controlled_summary, controlled, traces) = measure(true, optimization)?;
+    let (controlled_summary, controlled, traces) = measure(regularize, optimization)?;
     let convergence = Convergence::of(&traces, optimization.final_iters);
     let (base_summary, base) =
         if with_base { measure(false, &OptimizationConfig::off()).map(|(s, e, _)| (Some(s), Some(e)))? } else { (None, None) };

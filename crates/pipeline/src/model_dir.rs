@@ -540,8 +540,17 @@ pub fn write_component<C: Component>(
 /// runs copy the tokenizer in). The training run's config and the last lines of its metrics
 /// log go along (`training/<component>.toml`, `training/<component>.jsonl`), so the folder
 /// documents how it was made. A set whose transformers were trained on another tokenizer than
-/// the packed one is refused, and nothing is written. Returns the components packed.
-pub fn pack(runs: &[PathBuf], out: &Path) -> Result<Vec<String>> {
+/// the packed one is refused, and nothing is written. The components named in `half` are stored
+/// in half precision (loading widens them to f32); the tokenizer and the base cannot be, as
+/// the components trained on them record their files' hashes. Returns the components packed.
+pub fn pack(runs: &[PathBuf], out: &Path, half: &[String]) -> Result<Vec<String>> {
+    if let Some(name) =
+        half.iter().find(|n| ![ResidualTransformer::NAME, ControlBranch::NAME, TextMotionEvaluator::NAME].contains(&n.as_str()))
+    {
+        return Err(PipelineError::Input(format!(
+            "--half {name}: only residual, regularizer and evaluator can be stored in half precision (the tokenizer's and the base's hashes are recorded by the components trained on them)"
+        )));
+    }
     build_in_place_of(out, "partial", |staging| {
         let mut packed = Vec::new();
         std::fs::create_dir_all(staging.join("training")).map_err(|e| model_error(staging, format!("cannot create: {e}")))?;
@@ -560,16 +569,37 @@ pub fn pack(runs: &[PathBuf], out: &Path) -> Result<Vec<String>> {
             if trainer.is_some() {
                 write_training_record(run, staging, component)?;
             } else {
-                carry_training_records(run, staging, component)?;
+                // A run folder holds copies of the components it was trained on, without their
+                // records: take them from a folder that holds the same weights with records.
+                let weights = |r: &Path, d: &ModelDir| d.entry(component).ok().and_then(|e| sha256_file(&r.join(&e.weights)).ok());
+                let chosen = weights(run, source);
+                let keeper = holders.iter().rev().find(|(r, d)| !training_records(r, component).is_empty() && weights(r, d) == chosen);
+                carry_training_records(keeper.map_or(run.as_path(), |(r, _)| r.as_path()), staging, component)?;
             }
             packed.push(component.to_string());
         }
         if packed.is_empty() {
             return Err(PipelineError::Input("none of the given folders holds a model component".into()));
         }
+        for name in half {
+            halve_component(staging, name)?;
+        }
         ModelDir::open(staging)?.check_consistency()?;
         Ok(packed)
     })
+}
+
+/// Store `name`'s weights in half precision and record the new file's hash.
+fn halve_component(root: &Path, name: &str) -> Result<()> {
+    let mut manifest = read_manifest(root)?;
+    let entry = manifest
+        .components
+        .get_mut(name)
+        .ok_or_else(|| PipelineError::Input(format!("--half {name}: none of the given folders holds a '{name}'")))?;
+    let weights = root.join(&entry.weights);
+    crate::weights::halve_weights(&weights)?;
+    entry.sha256 = Some(sha256_file(&weights)?);
+    write_manifest(root, &manifest)
 }
 
 /// Build a folder beside `out` with `build`, then put it in place of `out` (two renames:
@@ -620,14 +650,21 @@ fn write_training_record(run: &Path, staging: &Path, name: &str) -> Result<()> {
 }
 
 /// A packed model folder's records of how `component` was trained (`training/<component>.*`),
-/// carried along when the component is packed from it again.
+/// as (file name, path); none when the folder has no `training/`.
+fn training_records(folder: &Path, component: &str) -> Vec<(String, PathBuf)> {
+    let Ok(entries) = std::fs::read_dir(folder.join("training")) else { return Vec::new() };
+    let prefix = format!("{component}.");
+    entries
+        .flatten()
+        .map(|e| (e.file_name().to_string_lossy().into_owned(), e.path()))
+        .filter(|(name, _)| name.starts_with(&prefix))
+        .collect()
+}
+
+/// Carry `folder`'s records of `component` along when the component is packed from it again.
 fn carry_training_records(folder: &Path, staging: &Path, component: &str) -> Result<()> {
-    let Ok(entries) = std::fs::read_dir(folder.join("training")) else { return Ok(()) };
-    for entry in entries.flatten() {
-        let name = entry.file_name().to_string_lossy().into_owned();
-        if name.starts_with(&format!("{component}.")) {
-            copy_file(&entry.path(), &staging.join("training").join(&name))?;
-        }
+    for (name, path) in training_records(folder, component) {
+        copy_file(&path, &staging.join("training").join(&name))?;
     }
     Ok(())
 }
@@ -764,6 +801,63 @@ mod tests {
         std::fs::write(packed.path().join("mmm.safetensors"), bytes).unwrap();
         let error = ModelDir::open(packed.path()).unwrap().verify_files().unwrap_err().to_string();
         assert!(error.contains("mmm.safetensors") && error.contains("changed or damaged"), "{error}");
+    }
+
+    #[test]
+    fn a_component_packed_in_half_precision_loads_within_its_rounding() {
+        let device = Device::flex();
+        let run = tempfile::tempdir().unwrap();
+        folder(run.path(), &device);
+        let tokenizer = ModelDir::open(run.path()).unwrap().tokenizer_ref().unwrap();
+        let config = ResidualTransformerConfig::tiny();
+        let residual = config.init(&device);
+        write_component(run.path(), &config, &residual, &normalizer(), None, Some(tokenizer)).unwrap();
+        let out = tempfile::tempdir().unwrap();
+        let out = out.path().join("model");
+        let error = pack(&[run.path().to_path_buf()], &out, &["vq".into()]).unwrap_err().to_string();
+        assert!(error.contains("--half vq") && !out.exists(), "{error}");
+        pack(&[run.path().to_path_buf()], &out, &["residual".into()]).unwrap();
+        // Packed again after a folder that holds the same tokenizer without its records (as a
+        // regularizer run copies it in): the records come along from the folder that has them.
+        std::fs::write(out.join("training/vq.toml"), "# how the tokenizer was trained").unwrap();
+        let copy = tempfile::tempdir().unwrap();
+        for name in ["vq", "mmm"] {
+            copy_component(&out, copy.path(), name).unwrap();
+        }
+        let again = out.with_file_name("again");
+        pack(&[out.clone(), copy.path().to_path_buf()], &again, &[]).unwrap();
+        assert!(again.join("training/vq.toml").is_file(), "the tokenizer's records were dropped");
+        let size = |dir: &Path| std::fs::metadata(dir.join("residual.safetensors")).unwrap().len() as f64;
+        let ratio = size(&out) / size(run.path());
+        assert!((0.45..0.56).contains(&ratio), "half the bytes (and the header): {ratio}");
+        let model = ModelDir::open(&out).unwrap();
+        model.verify_files().unwrap();
+        model.check_consistency().unwrap();
+        assert_eq!(sha256_file(&out.join("mmm.safetensors")).unwrap(), sha256_file(&run.path().join("mmm.safetensors")).unwrap());
+        let loaded = model.load::<ResidualTransformer>(&device).unwrap();
+        let floats = |m: &ResidualTransformer| -> Vec<(String, Vec<f32>)> {
+            let mut v: Vec<_> = m
+                .collect(None, None, false)
+                .into_iter()
+                .map(|t| {
+                    let (name, dtype, _, _, bytes) = t.into_parts().unwrap();
+                    assert_eq!(dtype, burn::tensor::DType::F32, "{name}: widened on load");
+                    (name, bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
+                })
+                .collect();
+            v.sort_by(|a, b| a.0.cmp(&b.0));
+            v
+        };
+        let (a, b) = (floats(&residual), floats(&loaded));
+        assert_eq!(a.len(), b.len());
+        let mut changed = 0;
+        for ((name, x), (_, y)) in a.iter().zip(&b) {
+            for (p, q) in x.iter().zip(y) {
+                assert!((p - q).abs() <= p.abs() * 2f32.powi(-11) + 1e-7, "{name}: {p} came back as {q}");
+                changed += usize::from(p != q);
+            }
+        }
+        assert!(changed > 0, "the values were rounded to f16");
     }
 
     #[test]

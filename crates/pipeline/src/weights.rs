@@ -4,14 +4,15 @@
 //! size, a truncated file, another model's file), naming the file and the first problems. Burn
 //! keys optimiser state by parameter id, and safetensors keeps no ids, so [`assign_path_ids`]
 //! gives every parameter an id derived from its path: a model built again from its config then
-//! matches the optimiser state it was saved with.
+//! matches the optimiser state it was saved with. A file may store its floats in half precision
+//! ([`halve_weights`], to keep a model folder small): loading widens them to f32.
 
 use std::io::Read;
 use std::path::Path;
 
 use burn::module::{Module, ModuleMapper, Param, ParamId};
-use burn::store::{ApplyError, ModuleSnapshot, SafetensorsStore};
-use burn::tensor::Tensor;
+use burn::store::{ApplyError, FloatCastAdapter, ModuleSnapshot, SafetensorsStore};
+use burn::tensor::{DType, Tensor};
 use sha2::{Digest, Sha256};
 
 use crate::{PipelineError, Result};
@@ -71,7 +72,9 @@ pub fn load_weights_renamed<M: ModuleSnapshot + Module>(mut module: M, path: &Pa
     if !path.is_file() {
         return Err(weights_error(path, "weight file not found"));
     }
-    let mut store = SafetensorsStore::from_file(path).validate(false).allow_partial(true);
+    // Every model here computes in f32; a half-precision file is widened as it loads.
+    let mut store =
+        SafetensorsStore::from_file(path).validate(false).allow_partial(true).with_from_adapter(FloatCastAdapter::to(DType::F32));
     for (from, to) in renames {
         store = store.with_key_remapping(*from, *to);
     }
@@ -94,6 +97,38 @@ pub fn load_weights_renamed<M: ModuleSnapshot + Module>(mut module: M, path: &Pa
         return Err(weights_error(path, format!("does not match the model: {}{more}", shown.join("; "))));
     }
     Ok(assign_path_ids(module))
+}
+
+/// Rewrite a safetensors file with its f32 tensors stored as f16 (other dtypes and the metadata
+/// as they are), atomically. Halves the file; [`load_weights`] widens the values back, each
+/// within f16's relative rounding of 2^-11.
+pub fn halve_weights(path: &Path) -> Result<()> {
+    use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+    let bytes = std::fs::read(path).map_err(|e| weights_error(path, format!("cannot read: {e}")))?;
+    let bad = |e: safetensors::SafeTensorError| weights_error(path, format!("not a readable safetensors file ({e})"));
+    let (_, metadata) = SafeTensors::read_metadata(&bytes).map_err(bad)?;
+    let file = SafeTensors::deserialize(&bytes).map_err(bad)?;
+    let mut tensors: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = Vec::new();
+    for (name, view) in file.tensors() {
+        let (dtype, data) = match view.dtype() {
+            Dtype::F32 => (
+                Dtype::F16,
+                view.data()
+                    .chunks_exact(4)
+                    .flat_map(|b| half::f16::from_f32(f32::from_le_bytes([b[0], b[1], b[2], b[3]])).to_le_bytes())
+                    .collect(),
+            ),
+            other => (other, view.data().to_vec()),
+        };
+        tensors.push((name, dtype, view.shape().to_vec(), data));
+    }
+    let views = tensors
+        .iter()
+        .map(|(name, dtype, shape, data)| TensorView::new(*dtype, shape.clone(), data).map(|v| (name.clone(), v)))
+        .collect::<std::result::Result<Vec<_>, _>>()
+        .map_err(bad)?;
+    let out = safetensors::serialize(views, metadata.metadata().clone()).map_err(bad)?;
+    maskcontrol_data::fsutil::write_atomic(path, |w| w.write_all(&out)).map_err(|e| PipelineError::Model(e.to_string()))
 }
 
 /// The SHA-256 of a file's bytes, in lower-case hex.
