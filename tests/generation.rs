@@ -217,6 +217,9 @@ fn logits_optimization_reaches_a_target_given_as_json_or_dense_and_avoids_an_obs
     assert!(max_err(&polished) <= 0.0011, "accurate's polish reaches 1 mm: {}", polished["metrics"]);
     assert!(polished["iterations"]["polish"].as_u64().unwrap() >= 1, "{}", polished["iterations"]);
     assert!(polished["optimization"]["handover"].as_f64() == Some(0.03), "{}", polished["optimization"]);
+    // accurate has no per-step stage: its seconds read 0, not -0 (the sum of nothing in f64).
+    let seconds = polished["seconds"].as_object().unwrap();
+    assert!(seconds.values().all(|v| v.as_f64().unwrap().is_sign_positive()), "{}", polished["seconds"]);
 
     // A sphere of 0.4 m around where the unconstrained pelvis passes at frame 60.
     let center = free.frames[60][0];

@@ -218,7 +218,8 @@ impl Generator {
             };
             let steps = std::mem::take(&mut hook.reports);
             drop(hook);
-            let step_seconds: f64 = steps.iter().map(|r| r.seconds).sum();
+            // f64's `sum` of no steps is -0.0, which the report printed as such.
+            let step_seconds = if steps.is_empty() { 0.0 } else { steps.iter().map(|r| r.seconds).sum() };
             let generation_seconds = clock.elapsed().as_secs_f64() - step_seconds;
             let (latent, last) = match optimization.final_iters {
                 0 => (latent, StageReport::default()),
