@@ -6,13 +6,13 @@
 # finds must be complete (its state parses, its weight file is whole), and the model folder must
 # load whenever it exists (`vq reconstruct` through it).
 #
-#   scripts/kill-resume.sh [BINARY] [KILLS]     (default target/release/maskcontrol, 20)
+#   scripts/kill-resume.sh [BINARY] [KILLS]     (default target/debug/maskcontrol, 20)
 #
 # Needs data/bandai-namco (scripts/unpack-bandai.sh) and python3.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$root"
-bin="$(realpath "${1:-target/release/maskcontrol}")"
+bin="$(realpath "${1:-target/debug/maskcontrol}")"
 kills="${2:-20}"
 iterations=1500
 work="$(mktemp -d)"

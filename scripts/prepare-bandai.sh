@@ -5,5 +5,5 @@ set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 "$root/scripts/unpack-bandai.sh"
 cd "$root"
-cargo run --release -- prepare bvh --input data/bandai-namco --preset bandai-namco --mirror --overwrite \
+cargo run -- prepare bvh --input data/bandai-namco --preset bandai-namco --mirror --overwrite \
   --out data/bandai-namco-hml "$@"

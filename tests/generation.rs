@@ -3,18 +3,10 @@
 
 mod common;
 
-use std::path::PathBuf;
-
 use common::*;
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::Features;
 use maskcontrol_pipeline::{Generator, Request};
-
-fn text_encoder() -> PathBuf {
-    let dir = repo().join(maskcontrol_pipeline::text::DEFAULT_DIR);
-    assert!(dir.join("model.safetensors").is_file(), "run scripts/setup-text-encoder.sh");
-    dir
-}
 
 fn request(text: &str, frames: usize, seed: u64) -> Request {
     Request { text: text.into(), frames, seed }

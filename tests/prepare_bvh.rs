@@ -6,7 +6,7 @@ use std::path::Path;
 
 use common::*;
 use maskcontrol_data::humanml3d::{Dataset, Split};
-use maskcontrol_eval::physical::pelvis_travel;
+use maskcontrol_metrics::physical::pelvis_travel;
 use maskcontrol_motion::retarget::{bone_lengths, facing_direction};
 use maskcontrol_motion::skeleton::HUMANML3D_BONE_LENGTHS;
 

@@ -6,12 +6,6 @@ use std::path::{Path, PathBuf};
 
 use common::*;
 
-fn text_encoder() -> PathBuf {
-    let dir = repo().join(maskcontrol_pipeline::text::DEFAULT_DIR);
-    assert!(dir.join("model.safetensors").is_file(), "run scripts/setup-text-encoder.sh");
-    dir
-}
-
 /// A tiny tokenizer trained on `dataset` into `out`.
 fn train_tokenizer(dataset: &Path, out: &Path, seed: u64) {
     let config = out.with_extension("toml");
@@ -50,14 +44,6 @@ fn transformer_config(root: &Path, dataset: &Path, vq: &Path, name: &str, out: &
     )
     .unwrap();
     path
-}
-
-fn losses(run: &Path) -> Vec<f64> {
-    std::fs::read_to_string(run.join("metrics.jsonl"))
-        .unwrap()
-        .lines()
-        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["loss"].as_f64())
-        .collect()
 }
 
 fn mean(v: &[f64]) -> f64 {
@@ -216,7 +202,7 @@ fn the_regularizer_trains_on_a_frozen_base() {
     let root = tempfile::tempdir().unwrap();
     let dataset = prepare_clips(root.path(), &TRAINING_CLIPS);
     // Validate on the training clips (ten clips leave the val split nearly empty). Whether the
-    // branch learns control is measured on the full data (RESULTS.md), not in 20 iterations.
+    // branch learns control is measured on the full data (docs/results/regularizer.md), not in 20 iterations.
     std::fs::copy(dataset.join("train.txt"), dataset.join("val.txt")).unwrap();
     let base = repo().join("models/cpu");
     let config = |from: &Path, out: &Path| {

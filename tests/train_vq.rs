@@ -44,14 +44,6 @@ log_every = 1
     path
 }
 
-fn losses(run: &Path) -> Vec<f64> {
-    std::fs::read_to_string(run.join("metrics.jsonl"))
-        .unwrap()
-        .lines()
-        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["loss"].as_f64())
-        .collect()
-}
-
 fn weights(run: &Path) -> Vec<Vec<f32>> {
     let device = Device::flex();
     let model = ModelDir::open(run).unwrap().load_vq(&device).unwrap();

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::{Args, ValueEnum};
 use maskcontrol_control::Preset;
-use maskcontrol_pipeline::bench::{self, Run, Sizes, Timing};
+use maskcontrol_harness::bench::{self, Run, Sizes, Timing};
 use maskcontrol_pipeline::text::TextEncoder;
 
 use crate::backend::{self, Backend};
@@ -56,7 +56,7 @@ fn runs(names: &[String]) -> Result<Vec<Run>> {
             "base" => Ok(Run::Base),
             "regularizer" => Ok(Run::Regularizer),
             other => Preset::from_name(other).map(Run::Preset).ok_or_else(|| {
-                let presets: Vec<&str> = Preset::ALL.iter().map(|p| p.name()).collect();
+                let presets: Vec<&str> = Preset::OPTIMIZING.iter().map(|p| p.name()).collect();
                 anyhow::anyhow!("--presets: unknown run '{other}' (base, regularizer, {}, none)", presets.join(", "))
             }),
         })

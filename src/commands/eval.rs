@@ -3,11 +3,14 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::{Args, Subcommand};
 use maskcontrol_data::humanml3d::Dataset;
+use maskcontrol_harness::control::{self, Density, Event, Protocol, Settings, Summary};
+use maskcontrol_harness::text_motion::{self, Evaluator, TextMotionScores};
+use maskcontrol_harness::{figures, table, text_checks};
 use maskcontrol_mmm::generate::GenerationConfig;
-use maskcontrol_pipeline::{text_checks, Generator};
+use maskcontrol_pipeline::Generator;
 
 use crate::backend::{self, Backend};
-use crate::commands::sampling::{planned_iterations, steps_suffix, OptimizationArgs, SamplerArgs};
+use crate::commands::sampling::{OptimizationArgs, SamplerArgs};
 use crate::commands::vq::SplitArg;
 
 /// The settings of `eval control`.
@@ -145,25 +148,11 @@ pub fn run(cmd: Eval, backend: Option<Backend>) -> Result<()> {
 }
 
 fn table(reports: &[PathBuf], out: &std::path::Path) -> Result<()> {
-    let mut rows: Vec<Row> = Vec::new();
-    for path in reports {
-        let text = maskcontrol_data::fsutil::read_text(path)?;
-        #[derive(serde::Deserialize)]
-        struct Report {
-            rows: Vec<Row>,
-        }
-        let report: Report =
-            serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: not an `eval control --json` report ({e})", path.display()))?;
-        for row in report.rows {
-            if !rows.iter().any(|r| r.protocol == row.protocol && r.name == row.name && r.clips == row.clips) {
-                rows.push(row);
-            }
-        }
-    }
-    let protocols = super::plot::protocols_in(rows.iter().map(|r| &r.protocol));
-    let grouped: Vec<Row> = protocols.iter().flat_map(|p| rows.iter().filter(|r| &r.protocol == p).cloned().collect::<Vec<_>>()).collect();
-    maskcontrol_data::fsutil::write_text_atomic(out, &markdown_table(&grouped))?;
-    println!("{} rows from {} reports into {}", grouped.len(), reports.len(), out.display());
+    let texts =
+        reports.iter().map(|p| Ok((p.display().to_string(), maskcontrol_data::fsutil::read_text(p)?))).collect::<Result<Vec<_>>>()?;
+    let rows = table::merge_reports(&texts)?;
+    maskcontrol_data::fsutil::write_text_atomic(out, &table::markdown_table(&rows))?;
+    println!("{} rows from {} reports into {}", rows.len(), reports.len(), out.display());
     Ok(())
 }
 
@@ -185,108 +174,77 @@ fn write_json<T: serde::Serialize>(io: &EvalIo, report: &T) -> Result<()> {
 }
 
 fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> {
-    use maskcontrol_pipeline::control_eval::{self, Summary};
-    let protocols = protocols(&a.protocol)?;
-    let densities = densities(&a.density)?;
+    let protocols = Protocol::parse_list(&a.protocol).map_err(|e| anyhow::anyhow!("--protocol: {e}"))?;
+    let densities = Density::parse_list(&a.density).map_err(|e| anyhow::anyhow!("--density: {e}"))?;
     anyhow::ensure!(a.repeats >= 1 && a.clips >= 1, "--repeats and --clips must be at least 1");
-    let config = a.optimization.config()?;
+    let optimization = a.optimization.config()?;
     let generation = a.sampler.config()?;
     anyhow::ensure!(
-        a.plot.is_none() || config.final_iters > 0,
+        a.plot.is_none() || optimization.final_iters > 0,
         "--plot draws the final-latent convergence curves, and this schedule has no final-latent iterations"
     );
     let (model, dataset, generator) = load(&io, backend)?;
     let regularize = generator.regularizer_joints().is_some() && !a.no_regularizer;
-    if !regularize && config.is_off() {
+    if !regularize && optimization.is_off() {
         anyhow::bail!(
             "{}: no Logits Regularizer (the folder has none, or --no-regularizer) and --preset is off: nothing to evaluate",
             model.display()
         );
     }
-    // Rows say what departs from the paper's sampler, so tables of several runs stay readable.
-    let steps = steps_suffix(generation.steps);
-    let control_name = match (regularize, config.is_off()) {
-        (true, true) => "regularizer".to_string(),
-        (true, false) => format!("regularizer + {}", a.optimization.name()),
-        (false, _) => a.optimization.name().to_string(),
-    } + &a.optimization.polish_suffix(&config)
-        + &steps;
-    let base_name = format!("base{steps}");
-    let evaluator = maskcontrol_pipeline::text_motion_eval::Evaluator::load(&model, generator.device())?;
+    let evaluator = Evaluator::load(&model, generator.device())?;
     if evaluator.is_none() {
         eprintln!("note: {} has no evaluator: the text-motion columns stay empty (train one: train evaluator)", model.display());
     }
-    let (mut reports, mut rows) = (Vec::new(), Vec::new());
+    let settings = Settings {
+        protocols,
+        densities,
+        split: a.split.into(),
+        clips: a.clips,
+        seed: a.seed,
+        repeats: a.repeats,
+        generation,
+        optimization,
+        regularize,
+        with_base: !a.no_base,
+    };
     println!(
         "{:<12} {:>5}  {:<22} {:>8} {:>7} {:>7} {:>8} {:>8} {:>7} {:>7} {:>7} {:>7} {:>8}",
         "protocol", "clips", "row", "avg err", "traj50", "loc50", "max err", "skating", "FID", "R@1", "R@3", "MM", "s/sample"
     );
-    for p in protocols {
-        // Row name -> its summary in each repeat, in the order the rows first appear.
-        let mut by_row: Vec<(String, Vec<Summary>)> = Vec::new();
-        let mut clips = 0;
-        for r in 0..a.repeats {
-            let seed = a.seed + 1000 * r;
-            let cases = control_eval::cases(&dataset, a.split.into(), a.clips, p, &densities, seed, &generator)?;
-            clips = cases.len();
-            let runs = cases.len().div_ceil(32) as u64;
-            let bar = super::progress_bar(runs * planned_iterations(&config, generation.steps), "optimisation iterations");
-            let report = control_eval::run(
-                &generator,
-                p,
-                cases,
-                seed,
-                &generation,
-                &config,
-                regularize,
-                !a.no_base,
-                evaluator.as_ref(),
-                &mut |n| bar.inc(n),
-            )?;
-            bar.finish_and_clear();
-            let label = |name: &str| if a.repeats > 1 { format!("{name} (repeat {r})") } else { name.to_string() };
-            let mut add = |name: &str, s: &Summary| {
-                print_row(p, clips, &label(name), s);
-                match by_row.iter_mut().find(|(n, _)| n == name) {
-                    Some((_, list)) => list.push(s.clone()),
-                    None => by_row.push((name.to_string(), vec![s.clone()])),
-                }
-            };
-            if let Some(g) = &report.ground_truth_summary {
-                add("ground truth", g);
-            }
-            add(&control_name, &report.controlled_summary);
-            if let Some(b) = &report.base_summary {
-                add(&base_name, b);
-            }
-            if let Some(t) = &report.shuffled_ground_truth {
-                let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
-                println!(
-                    "{:<12} {:>5}  {:<22} {:>63} {:>7} {:>7} {:>7}",
-                    format!("{p:?}"),
-                    clips,
-                    label("shuffled captions"),
-                    "(ground truth, captions one case along)",
-                    fmt(t.r_precision_top1),
-                    fmt(t.r_precision_top3),
-                    fmt(t.matching_score)
-                );
-            }
-            reports.push(report);
+    let mut bar: Option<indicatif::ProgressBar> = None;
+    let label = |name: &str, repeat: Option<u64>| repeat.map_or(name.to_string(), |r| format!("{name} (repeat {r})"));
+    let evaluation = control::evaluate(&generator, &dataset, evaluator.as_ref(), &settings, &mut |event| match event {
+        Event::Run { planned_iterations, .. } => bar = Some(super::progress_bar(planned_iterations, "optimisation iterations")),
+        Event::Iterations(n) => bar.iter().for_each(|b| b.inc(n)),
+        Event::Row { protocol, clips, name, repeat, summary } => {
+            bar.take().iter().for_each(indicatif::ProgressBar::finish_and_clear);
+            print_row(protocol, clips, &label(name, repeat), summary);
         }
-        rows.extend(by_row.iter().map(|(name, list)| Row::new(p, clips, name, list)));
-    }
+        Event::ShuffledCaptions { protocol, clips, repeat, scores } => {
+            let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
+            println!(
+                "{:<12} {:>5}  {:<22} {:>63} {:>7} {:>7} {:>7}",
+                format!("{protocol:?}"),
+                clips,
+                label("shuffled captions", repeat),
+                "(ground truth, captions one case along)",
+                fmt(scores.r_precision_top1),
+                fmt(scores.r_precision_top3),
+                fmt(scores.matching_score)
+            );
+        }
+    })?;
     if let Some(path) = &a.markdown {
-        maskcontrol_data::fsutil::write_text_atomic(path, &markdown_table(&rows))?;
+        maskcontrol_data::fsutil::write_text_atomic(path, &table::markdown_table(&evaluation.rows))?;
     }
-    let doc = serde_json::json!({ "rows": rows, "generation": generation, "reports": reports });
+    let doc = serde_json::to_value(&evaluation)?;
     if let Some(path) = &a.plot {
-        super::plot::write_convergence(path, &super::plot::curves_of(path, &doc)?)?;
+        super::plot::write_convergence(path, &figures::curves_of(path, &doc)?)?;
     }
     write_json(&io, &doc)
 }
 
-fn print_row(p: maskcontrol_pipeline::control_eval::Protocol, clips: usize, name: &str, s: &maskcontrol_pipeline::control_eval::Summary) {
+fn print_row(p: Protocol, clips: usize, name: &str, s: &Summary) {
     let t = s.text_motion;
     let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
     println!(
@@ -305,153 +263,6 @@ fn print_row(p: maskcontrol_pipeline::control_eval::Protocol, clips: usize, name
         fmt(t.and_then(|t| t.matching_score)),
         s.seconds_per_sample
     );
-}
-
-/// `--density`: `mixed`, or frame counts and percentages.
-fn densities(list: &str) -> Result<Vec<maskcontrol_pipeline::control_eval::Density>> {
-    use maskcontrol_pipeline::control_eval::{Density, DENSITIES};
-    if list.trim() == "mixed" {
-        return Ok(DENSITIES.to_vec());
-    }
-    list.split(',')
-        .map(str::trim)
-        .map(|d| {
-            let bad = || anyhow::anyhow!("--density: '{d}' is not `mixed`, a frame count (1, 2, 5) or a percentage (25%, 100%)");
-            match d.strip_suffix('%') {
-                Some(p) => p.parse::<f64>().ok().filter(|p| *p > 0.0 && *p <= 100.0).map(|p| Density::Share(p / 100.0)).ok_or_else(bad),
-                None => d.parse::<usize>().ok().filter(|n| *n > 0).map(Density::Frames).ok_or_else(bad),
-            }
-        })
-        .collect()
-}
-
-/// `--protocol`: a comma-separated list of protocol names, `joints` for the six single-joint
-/// ones, `paper` for pelvis, random and cross.
-fn protocols(list: &str) -> Result<Vec<maskcontrol_pipeline::control_eval::Protocol>> {
-    use maskcontrol_pipeline::control_eval::Protocol::*;
-    let mut out = Vec::new();
-    for name in list.split(',').map(str::trim) {
-        match name {
-            "pelvis" => out.push(Pelvis),
-            "left-foot" => out.push(LeftFoot),
-            "right-foot" => out.push(RightFoot),
-            "head" => out.push(Head),
-            "left-wrist" => out.push(LeftWrist),
-            "right-wrist" => out.push(RightWrist),
-            "lower" => out.push(Lower),
-            "all" => out.push(All),
-            "random" | "random-joint" => out.push(RandomJoint),
-            "cross" => out.push(Cross),
-            "joints" => out.extend([Pelvis, LeftFoot, RightFoot, Head, LeftWrist, RightWrist]),
-            "paper" => out.extend([Pelvis, RandomJoint, Cross]),
-            other => anyhow::bail!(
-                "--protocol: unknown protocol '{other}' (pelvis, left-foot, right-foot, head, left-wrist, right-wrist, lower, all, random, cross; joints = the six single joints, paper = pelvis,random,cross)"
-            ),
-        }
-    }
-    Ok(out)
-}
-
-/// One row of the results table: the keys scripts read (means over the repeats), and with
-/// several repeats the 95 % interval of each (`ci95`).
-#[derive(serde::Serialize, serde::Deserialize, Clone)]
-struct Row {
-    name: String,
-    protocol: String,
-    clips: usize,
-    repeats: usize,
-    fid: Option<f64>,
-    r_precision_top1: Option<f64>,
-    r_precision_top3: Option<f64>,
-    matching_score: Option<f64>,
-    diversity: Option<f64>,
-    foot_skating_ratio: f64,
-    traj_err_50cm: f64,
-    loc_err_50cm: f64,
-    avg_err_m: f64,
-    seconds_per_sample: f64,
-    #[serde(skip_serializing_if = "Option::is_none", default)]
-    ci95: Option<serde_json::Value>,
-}
-
-impl Row {
-    fn new(
-        protocol: maskcontrol_pipeline::control_eval::Protocol,
-        clips: usize,
-        name: &str,
-        list: &[maskcontrol_pipeline::control_eval::Summary],
-    ) -> Self {
-        use maskcontrol_eval::text_motion::MeanInterval;
-        let of =
-            |f: &dyn Fn(&maskcontrol_pipeline::control_eval::Summary) -> f64| MeanInterval::of(&list.iter().map(f).collect::<Vec<_>>());
-        let text = |f: &dyn Fn(&maskcontrol_pipeline::text_motion_eval::TextMotionScores) -> Option<f64>| {
-            list.iter().map(|s| s.text_motion.as_ref().and_then(f)).collect::<Option<Vec<f64>>>().map(|v| MeanInterval::of(&v))
-        };
-        let (fid, r1, r3) = (text(&|t| Some(t.fid)), text(&|t| t.r_precision_top1), text(&|t| t.r_precision_top3));
-        let (matching, diversity) = (text(&|t| t.matching_score), text(&|t| Some(t.diversity)));
-        let (skating, traj, loc) = (of(&|s| s.foot_skating_ratio), of(&|s| s.traj_err_50cm), of(&|s| s.loc_err_50cm));
-        let (avg, seconds) = (of(&|s| s.avg_err_m), of(&|s| s.seconds_per_sample));
-        let interval = |m: Option<MeanInterval>| m.map(|m| m.ci95);
-        let ci95 = (list.len() > 1).then(|| {
-            serde_json::json!({
-                "fid": interval(fid), "r_precision_top1": interval(r1), "r_precision_top3": interval(r3),
-                "matching_score": interval(matching), "diversity": interval(diversity),
-                "foot_skating_ratio": skating.ci95, "traj_err_50cm": traj.ci95, "loc_err_50cm": loc.ci95,
-                "avg_err_m": avg.ci95, "seconds_per_sample": seconds.ci95,
-            })
-        });
-        let mean = |m: Option<MeanInterval>| m.map(|m| m.mean);
-        Self {
-            name: name.to_string(),
-            protocol: serde_json::to_value(protocol).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default(),
-            clips,
-            repeats: list.len(),
-            fid: mean(fid),
-            r_precision_top1: mean(r1),
-            r_precision_top3: mean(r3),
-            matching_score: mean(matching),
-            diversity: mean(diversity),
-            foot_skating_ratio: skating.mean,
-            traj_err_50cm: traj.mean,
-            loc_err_50cm: loc.mean,
-            avg_err_m: avg.mean,
-            seconds_per_sample: seconds.mean,
-            ci95,
-        }
-    }
-
-    /// `mean` or `mean ± interval` for the table.
-    fn cell(&self, key: &str, value: Option<f64>, digits: usize) -> String {
-        let Some(v) = value else { return "-".to_string() };
-        match self.ci95.as_ref().and_then(|c| c[key].as_f64()) {
-            Some(ci) => format!("{v:.digits$} ± {ci:.digits$}"),
-            None => format!("{v:.digits$}"),
-        }
-    }
-}
-
-/// The rows as a Markdown table laid out like the paper's appendix tables 7, 10 and 11.
-fn markdown_table(rows: &[Row]) -> String {
-    let mut out = String::from(
-        "| Protocol | Method | Clips | FID | R-prec. top-1 | R-prec. top-3 | Matching | Diversity | Foot skating | Traj. Err. (50 cm) | Loc. Err. (50 cm) | Avg. Err. (m) | s / sample |\n",
-    );
-    out.push_str("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
-    for r in rows {
-        let cells = [
-            r.cell("fid", r.fid, 3),
-            r.cell("r_precision_top1", r.r_precision_top1, 3),
-            r.cell("r_precision_top3", r.r_precision_top3, 3),
-            r.cell("matching_score", r.matching_score, 3),
-            r.cell("diversity", r.diversity, 3),
-            r.cell("foot_skating_ratio", Some(r.foot_skating_ratio), 3),
-            r.cell("traj_err_50cm", Some(r.traj_err_50cm), 3),
-            r.cell("loc_err_50cm", Some(r.loc_err_50cm), 3),
-            r.cell("avg_err_m", Some(r.avg_err_m), 4),
-            r.cell("seconds_per_sample", Some(r.seconds_per_sample), 2),
-        ];
-        out.push_str(&format!("| {} | {} | {} | {} |\n", r.protocol, r.name, r.clips, cells.join(" | ")));
-    }
-    out
 }
 
 fn walk_speed(io: EvalIo, split: SplitArg, seeds: u64, config: GenerationConfig, backend: Option<Backend>) -> Result<()> {
@@ -479,12 +290,11 @@ fn walk_speed(io: EvalIo, split: SplitArg, seeds: u64, config: GenerationConfig,
 }
 
 fn text_motion(io: EvalIo, split: SplitArg, backend: Option<Backend>) -> Result<()> {
-    use maskcontrol_pipeline::text_motion_eval::{self, Evaluator, TextMotionScores};
     let (model, dataset, generator) = load(&io, backend)?;
     let Some(evaluator) = Evaluator::load(&model, generator.device())? else {
         anyhow::bail!("{}: the model folder has no evaluator (train one: maskcontrol train evaluator)", model.display());
     };
-    let report = text_motion_eval::ground_truth(&dataset, split.into(), &evaluator, &generator)?;
+    let report = text_motion::ground_truth(&dataset, split.into(), &evaluator, &generator)?;
     println!(
         "{} split, {} clips (R-precision in batches of 32; chance: top-1 {:.3}, top-3 {:.3})",
         report.split,
@@ -512,7 +322,7 @@ fn text_motion(io: EvalIo, split: SplitArg, backend: Option<Backend>) -> Result<
 }
 
 fn text_checks(io: EvalIo, split: SplitArg, seeds: u64, config: GenerationConfig, backend: Option<Backend>) -> Result<()> {
-    use maskcontrol_pipeline::text_checks::{kind_name, KINDS};
+    use text_checks::{kind_name, KINDS};
     let (_, dataset, generator) = load(&io, backend)?;
     let seeds: Vec<u64> = (0..seeds).map(|s| 1000 + s).collect();
     let report = text_checks::run(&generator, &dataset, split.into(), &seeds, &config)?;

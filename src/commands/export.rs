@@ -45,7 +45,7 @@ pub fn write_bvh_file(joints: &Joints, path: &Path) -> Result<f64> {
         .frames
         .iter()
         .zip(&positions)
-        .flat_map(|(frame, read)| frame.iter().zip(&index).map(move |(p, i)| maskcontrol_eval::control::distance(*p, read[*i])))
+        .flat_map(|(frame, read)| frame.iter().zip(&index).map(move |(p, i)| maskcontrol_metrics::control::distance(*p, read[*i])))
         .fold(0.0, f64::max);
     maskcontrol_data::fsutil::write_text_atomic(path, &text)?;
     Ok(error)

@@ -3,14 +3,15 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use maskcontrol_control::OptimizationConfig;
+use maskcontrol_data::fsutil::write_text_atomic;
 use maskcontrol_data::humanml3d::{write_features, write_joints, FPS};
 use maskcontrol_data::viewer;
-use maskcontrol_motion::{recover_from_ric, JOINT_NAMES};
+use maskcontrol_motion::{recover_from_ric, Features, Joints, JOINT_NAMES};
 use maskcontrol_pipeline::control_file::ControlInput;
 use maskcontrol_pipeline::{ControlReport, Generator, Request};
 
 use crate::backend::{self, Backend};
-use crate::commands::sampling::{planned_iterations, OptimizationArgs, SamplerArgs};
+use crate::commands::sampling::{OptimizationArgs, SamplerArgs};
 
 #[derive(Args)]
 pub struct GenerateArgs {
@@ -120,87 +121,57 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
         }
         requests.extend((0..a.repeats as u64).map(|r| Request { text: caption.clone(), frames: legal, seed: a.seed + r }));
     }
-    let (motions, reports, offset) = match &control {
-        None => (generator.generate(&requests, &config)?, vec![], [0.0; 3]),
+    let motions: Vec<(Joints, Features, Option<ControlReport>)> = match &control {
+        None => generator.generate(&requests, &config)?.into_iter().map(|f| (recover_from_ric(&f), f, None)).collect(),
         Some(c) => {
             let origin = a.control.as_ref().map(|p| p.display().to_string()).unwrap_or_default();
             c.check_length(requests[0].frames, &origin)?;
             warn_about_control(&generator, c, a.no_regularizer, &optimization);
-            let offset = c.start_offset();
-            let shifted = vec![c.shifted(offset); requests.len()];
             let chunks = requests.len().div_ceil(32) as u64;
-            let bar = super::progress_bar(chunks * planned_iterations(&optimization, config.steps), "optimisation iterations");
-            let out = generator.generate_controlled(&requests, &shifted, &config, !a.no_regularizer, &optimization, &mut |n| bar.inc(n))?;
+            let bar = super::progress_bar(chunks * optimization.planned_iterations(config.steps), "optimisation iterations");
+            let controls = vec![c.clone(); requests.len()];
+            let out =
+                generator.generate_controlled(&requests, &controls, &config, !a.no_regularizer, &optimization, &mut |n| bar.inc(n))?;
             bar.finish_and_clear();
-            let (features, reports) = out.into_iter().map(|c| (c.features, c.report)).unzip();
-            (features, reports, offset)
+            out.into_iter().map(|m| (m.joints, m.features, Some(m.report))).collect()
         }
     };
     let single = motions.len() == 1;
-    for (i, (features, request)) in motions.iter().zip(&requests).enumerate() {
+    for (i, ((joints, features, report), request)) in motions.iter().zip(&requests).enumerate() {
         let dir = if single { a.out.clone() } else { a.out.join(format!("{:03}-{}", i / a.repeats, i % a.repeats)) };
-        let mut joints = recover_from_ric(features);
-        // Back into the control file's frame (features are always in the canonical one).
-        for pose in &mut joints.frames {
-            for p in pose.iter_mut() {
-                for (v, o) in p.iter_mut().zip(offset) {
-                    *v += o as f64;
-                }
-            }
-        }
         write_features(&dir.join("features.npy"), features)?;
-        write_joints(&dir.join("joints.npy"), &joints)?;
+        write_joints(&dir.join("joints.npy"), joints)?;
         if a.bvh {
-            let error = super::export::write_bvh_file(&joints, &dir.join("motion.bvh"))?;
+            let error = super::export::write_bvh_file(joints, &dir.join("motion.bvh"))?;
             if error > 0.01 {
                 eprintln!("warning: {}: the BVH puts a joint {:.1} cm from the motion's", dir.join("motion.bvh").display(), error * 100.0);
             }
         }
-        let reached = control.as_ref().map_or_else(Vec::new, |c| reached_targets(c, &joints));
-        let markers: Vec<viewer::Marker> = control
-            .iter()
-            .flat_map(|c| {
-                let targets = reached.iter().map(|r| viewer::Marker {
-                    frame: Some(r.target.frame),
-                    position: r.target.position,
-                    error_m: Some(r.error_m),
-                    radius: None,
-                });
-                let spheres = c.obstacles.iter().map(|o| viewer::Marker {
-                    frame: None,
-                    position: o.center.map(f64::from),
-                    error_m: None,
-                    radius: Some(o.radius as f64),
-                });
-                targets.chain(spheres).collect::<Vec<_>>()
-            })
-            .collect();
-        viewer::write(&dir.join("motion.html"), &joints, &request.text, FPS, &markers)?;
+        let markers = markers(control.as_ref(), report.as_ref());
+        viewer::write(&dir.join("motion.html"), joints, &request.text, FPS, &markers)?;
         if a.png {
-            maskcontrol_data::picture::write_png(&dir.join("motion.png"), &joints, &markers)?;
+            maskcontrol_data::picture::write_png(&dir.join("motion.png"), joints, &markers)?;
         }
-        maskcontrol_data::fsutil::write_text_atomic(&dir.join("prompt.txt"), &format!("{}#{}\n", request.text, features.len()))?;
-        if let Some(c) = &control {
-            maskcontrol_data::fsutil::write_text_atomic(&dir.join("control.json"), &c.to_json())?;
-            let report = control_report(c, &joints, &reached, request, &reports[i], &a.optimization, &optimization);
-            maskcontrol_data::fsutil::write_text_atomic(&dir.join("report.json"), &serde_json::to_string_pretty(&report)?)?;
-            let m = &report["metrics"];
+        write_text_atomic(&dir.join("prompt.txt"), &format!("{}#{}\n", request.text, features.len()))?;
+        if let (Some(c), Some(report)) = (&control, report) {
+            write_text_atomic(&dir.join("control.json"), &c.to_json())?;
+            write_text_atomic(&dir.join("report.json"), &report.to_json())?;
+            let m = &report.metrics;
             eprintln!(
                 "{}: {} targets: mean error {:.2} cm, worst {:.2} cm; Traj. Err. {} Loc. Err. {:.3} (50 cm); {} optimisation iterations{}",
                 dir.display(),
                 c.targets.len(),
-                m["avg_err_m"].as_f64().unwrap_or(0.0) * 100.0,
-                m["max_err_m"].as_f64().unwrap_or(0.0) * 100.0,
-                m["traj_err_50cm"],
-                m["loc_err_50cm"].as_f64().unwrap_or(0.0),
-                report["iterations"]["total"],
-                match reports[i].polish_iterations {
+                m.avg_err_m * 100.0,
+                m.max_err_m * 100.0,
+                m.traj_err_50cm,
+                m.loc_err_50cm,
+                report.iterations.total,
+                match report.iterations.polish {
                     0 => String::new(),
                     n => format!(" + {n} polish"),
                 }
             );
-            let target_errors: Vec<f64> = reached.iter().map(|r| r.error_m).collect();
-            hint_more_passes(c, &target_errors, &reports[i], &optimization);
+            hint_more_passes(c, report, &optimization);
         }
     }
     println!(
@@ -243,14 +214,15 @@ fn warn_about_control(generator: &Generator, control: &ControlInput, off: bool, 
 }
 
 /// Targets beyond 1 cm after the whole final budget: a request far from the text (a sharp turn,
-/// a zigzag) can need more passes than the preset gives (RESULTS.md, "L-BFGS on the final
+/// a zigzag) can need more passes than the preset gives (docs/results/control.md, "L-BFGS on the final
 /// latent"), so say how to give it more rather than leave the user guessing.
-fn hint_more_passes(control: &ControlInput, target_errors: &[f64], report: &ControlReport, optimization: &OptimizationConfig) {
+fn hint_more_passes(control: &ControlInput, report: &ControlReport, optimization: &OptimizationConfig) {
     const LOOSE_M: f64 = 0.01;
     let budget = optimization.final_iters;
-    let loose = target_errors.iter().filter(|e| **e > LOOSE_M).count();
-    let latent_ran_out = budget > 0 && report.final_iterations >= budget;
-    let polish_ran_out = optimization.polish_iters > 0 && report.polish_iterations >= optimization.polish_iters;
+    let loose = report.targets.iter().filter(|t| t.error_m > LOOSE_M).count();
+    let (final_latent, polished) = (report.iterations.final_latent, report.iterations.polish);
+    let latent_ran_out = budget > 0 && final_latent >= budget;
+    let polish_ran_out = optimization.polish_iters > 0 && polished >= optimization.polish_iters;
     if loose > 0 && (latent_ran_out || polish_ran_out) {
         let polish = match optimization.polish_iters {
             0 => " and `--polish-iters 200` a decoder-free last touch".to_string(),
@@ -258,8 +230,8 @@ fn hint_more_passes(control: &ControlInput, target_errors: &[f64], report: &Cont
         };
         eprintln!(
             "note: {loose} target(s) beyond 1 cm after {} final passes and {} polish iterations; `--final-iters {}` gives the optimisation more room{polish}{}",
-            report.final_iterations,
-            report.polish_iterations,
+            final_latent,
+            polished,
             2 * budget,
             if control.weights.bones > 0.0 {
                 ", and `\"weights\": {\"bones\": 0}` in the control file lets the bones stretch towards the targets"
@@ -270,87 +242,19 @@ fn hint_more_passes(control: &ControlInput, target_errors: &[f64], report: &Cont
     }
 }
 
-/// A target and where the motion put its joint: the viewer's markers, the "more passes" hint
-/// and `report.json` all read these, so they cannot disagree.
-struct Reached {
-    target: maskcontrol_eval::control::JointTarget,
-    position: [f64; 3],
-    error_m: f64,
-}
-
-/// Every target of `control` against `joints` (the frames were checked against the length
-/// when the control input was read).
-fn reached_targets(control: &ControlInput, joints: &maskcontrol_motion::Joints) -> Vec<Reached> {
-    maskcontrol_pipeline::control_eval::joint_targets(control)
-        .into_iter()
-        .map(|target| {
-            let position = joints.frames[target.frame][target.joint];
-            Reached { error_m: maskcontrol_eval::control::distance(position, target.position), position, target }
-        })
-        .collect()
-}
-
-/// `report.json`: every target's error, each objective term, iterations and seconds per stage,
-/// and the paper's metrics (reference §7.2) under `"metrics"`.
-fn control_report(
-    control: &ControlInput,
-    joints: &maskcontrol_motion::Joints,
-    reached: &[Reached],
-    request: &Request,
-    report: &ControlReport,
-    args: &OptimizationArgs,
-    optimization: &OptimizationConfig,
-) -> serde_json::Value {
-    use maskcontrol_eval::control::{control_errors, foot_skating_ratio, Averaging};
-    let targets: Vec<_> = reached.iter().map(|r| r.target).collect();
-    let per_target: Vec<serde_json::Value> = reached
-        .iter()
-        .map(|r| {
-            let t = &r.target;
-            serde_json::json!({"joint": JOINT_NAMES[t.joint], "frame": t.frame, "target": t.position, "reached": r.position, "error_m": r.error_m})
-        })
-        .collect();
-    let at = |threshold: f64| control_errors(joints, &targets, threshold, Averaging::PerFrame);
-    let (e50, e20) = (at(0.5), at(0.2));
-    let s = &report.seconds;
-    serde_json::json!({
-        "text": request.text,
-        "frames": request.frames,
-        "seed": request.seed,
-        "regularizer": report.regularized,
-        "preset": args.name(),
-        "optimization": optimization,
-        "targets": per_target,
-        "obstacles": control.obstacles,
-        "floor": control.floor,
-        "weights": control.weights,
-        "terms": {
-            "targets_mse": report.terms.targets,
-            "obstacles": report.terms.obstacles,
-            "floor": report.terms.floor,
-            "bones_mse": report.terms.bones,
-        },
-        "iterations": {
-            "per_step": report.step_iterations,
-            "final": report.final_iterations,
-            "polish": report.polish_iterations,
-            "total": report.step_iterations.iter().sum::<usize>() + report.final_iterations,
-        },
-        "seconds": {
-            "generation": s.generation,
-            "step_optimization": s.step_optimization,
-            "final_optimization": s.final_optimization,
-            "polish": s.polish,
-            "total": s.total(),
-        },
-        "metrics": {
-            "traj_err_50cm": e50.traj_err,
-            "loc_err_50cm": e50.loc_err,
-            "traj_err_20cm": e20.traj_err,
-            "loc_err_20cm": e20.loc_err,
-            "avg_err_m": e50.avg_err_m,
-            "max_err_m": e50.max_err_m,
-            "foot_skating_ratio": foot_skating_ratio(joints, FPS),
-        },
-    })
+/// The viewer's and the picture's markers: each target coloured by its error, each obstacle.
+fn markers(control: Option<&ControlInput>, report: Option<&ControlReport>) -> Vec<viewer::Marker> {
+    let targets = report.into_iter().flat_map(|r| &r.targets).map(|r| viewer::Marker {
+        frame: Some(r.frame),
+        position: r.target,
+        error_m: Some(r.error_m),
+        radius: None,
+    });
+    let spheres = control.into_iter().flat_map(|c| &c.obstacles).map(|o| viewer::Marker {
+        frame: None,
+        position: o.center.map(f64::from),
+        error_m: None,
+        radius: Some(o.radius as f64),
+    });
+    targets.chain(spheres).collect()
 }

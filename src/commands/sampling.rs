@@ -4,27 +4,7 @@
 use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
 use maskcontrol_control::{OptimizationConfig, Preset};
-use maskcontrol_mmm::generate::GenerationConfig;
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum SamplingArg {
-    /// MaskControl's sampler: Gumbel-softmax soft embeddings, decode from the logits, argmax
-    /// residual layers.
-    Soft,
-    /// MoMask's: ids drawn from the top-k softmax at the temperature, decode from ids, residual
-    /// layers drawn from their top-k.
-    Ids,
-}
-
-impl SamplingArg {
-    /// The sampler's defaults.
-    pub fn config(self) -> GenerationConfig {
-        match self {
-            SamplingArg::Soft => GenerationConfig::default(),
-            SamplingArg::Ids => GenerationConfig::momask(),
-        }
-    }
-}
+use maskcontrol_mmm::generate::{GenerationConfig, Sampling};
 
 #[derive(Args, Clone, Debug)]
 pub struct SamplerArgs {
@@ -44,8 +24,8 @@ pub struct SamplerArgs {
     /// 0.9 for ids].
     #[arg(long)]
     pub topk: Option<f64>,
-    #[arg(long, value_enum, default_value_t = SamplingArg::Soft)]
-    pub sampling: SamplingArg,
+    #[arg(long, value_enum, default_value_t = Sampling::SoftEmbedding)]
+    pub sampling: Sampling,
     /// Soft sampling without Gumbel noise on the logits.
     #[arg(long)]
     pub no_gumbel: bool,
@@ -59,11 +39,8 @@ impl SamplerArgs {
         if !(self.temperature.is_finite() && self.temperature > 0.0) {
             bail!("--temperature must be a positive number");
         }
-        let base = self.sampling.config();
-        let topk_ratio = match self.sampling {
-            SamplingArg::Soft => self.topk,
-            SamplingArg::Ids => Some(self.topk.unwrap_or(0.9)),
-        };
+        let base = GenerationConfig::of(self.sampling);
+        let topk_ratio = self.topk.or(base.topk_ratio);
         Ok(GenerationConfig {
             steps: self.steps,
             cond_scale: self.cfg,
@@ -76,48 +53,11 @@ impl SamplerArgs {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum PresetArg {
-    /// 10 L-BFGS passes on the final latent: what paper-fast's 100 AdamW iterations reach.
-    Fast,
-    /// 40 L-BFGS passes: accurate-level precision (under 1 cm) on targets near what the text gives.
-    Balanced,
-    /// 80 L-BFGS passes: what paper-medium's 600 AdamW iterations reach.
-    Medium,
-    /// Up to 250 L-BFGS passes until every target is within 3 cm, then a decoder-free polish of
-    /// the features: every target within 1 mm, also on requests far from the text (a 1.5 m
-    /// circle, a hand above the head, a sharp turn, a zigzag).
-    Accurate,
-    /// The paper's fast: 100 iterations on the final latent.
-    PaperFast,
-    /// The paper's medium: 600 iterations on the final latent.
-    PaperMedium,
-    /// The paper's accurate: 100 iterations after each unmasking step, then 600 on the final latent.
-    PaperAccurate,
-    /// No Logits Optimization (the regularizer alone, or the base).
-    Off,
-}
-
-impl PresetArg {
-    pub fn preset(self) -> Option<Preset> {
-        match self {
-            PresetArg::Fast => Some(Preset::Fast),
-            PresetArg::Balanced => Some(Preset::Balanced),
-            PresetArg::Medium => Some(Preset::Medium),
-            PresetArg::Accurate => Some(Preset::Accurate),
-            PresetArg::PaperFast => Some(Preset::PaperFast),
-            PresetArg::PaperMedium => Some(Preset::PaperMedium),
-            PresetArg::PaperAccurate => Some(Preset::PaperAccurate),
-            PresetArg::Off => None,
-        }
-    }
-}
-
 #[derive(Args, Clone, Debug)]
 pub struct OptimizationArgs {
     /// Logits Optimization preset (reference §6.4).
-    #[arg(long, value_enum, default_value_t = PresetArg::Accurate)]
-    pub preset: PresetArg,
+    #[arg(long, value_enum, default_value_t = Preset::Accurate)]
+    pub preset: Preset,
     /// Iterations on the logits after each unmasking step [default: the preset's].
     #[arg(long)]
     pub step_iters: Option<usize>,
@@ -140,10 +80,6 @@ pub struct OptimizationArgs {
     /// [default: 0.06, the paper's].
     #[arg(long)]
     pub lr: Option<f64>,
-    /// Let the AdamW rate fall geometrically over each stage to this value [default: none; the
-    /// paper keeps the rate constant].
-    #[arg(long)]
-    pub lr_final: Option<f64>,
     /// A motion stops optimising once every target is within this many metres and its
     /// obstacle and floor terms are zero (0: always run every iteration, as the reference).
     #[arg(long, default_value_t = 0.001)]
@@ -163,14 +99,13 @@ pub enum FinalOptimizerArg {
 
 impl OptimizationArgs {
     pub fn config(&self) -> Result<OptimizationConfig> {
-        let positive = |v: Option<f64>| v.is_none_or(|x| x.is_finite() && x > 0.0);
-        if !positive(self.lr) || !positive(self.lr_final) {
-            bail!("--lr and --lr-final must be positive numbers");
+        if !self.lr.is_none_or(|x| x.is_finite() && x > 0.0) {
+            bail!("--lr must be a positive number");
         }
         if !(self.tolerance.is_finite() && self.tolerance >= 0.0) {
             bail!("--tolerance must be a number of metres >= 0");
         }
-        let mut c = self.preset.preset().map_or_else(OptimizationConfig::off, OptimizationConfig::preset);
+        let mut c = OptimizationConfig::preset(self.preset);
         c.step_iters = self.step_iters.unwrap_or(c.step_iters);
         c.final_iters = self.final_iters.unwrap_or(c.final_iters);
         c.polish_iters = self.polish_iters.unwrap_or(c.polish_iters);
@@ -183,53 +118,20 @@ impl OptimizationArgs {
             c.handover = Some(maskcontrol_control::ACCURATE_HANDOVER_M);
         }
         c.adam.lr = self.lr.unwrap_or(c.adam.lr);
-        c.adam.lr_final = self.lr_final.or(c.adam.lr_final);
         match self.final_optimizer {
             Some(FinalOptimizerArg::Adamw) => c.lbfgs = None,
             Some(FinalOptimizerArg::Lbfgs) => c.lbfgs = Some(c.lbfgs.unwrap_or_default()),
             None => {}
         }
-        if (self.lr.is_some() || self.lr_final.is_some()) && c.step_iters == 0 && c.lbfgs.is_some() {
+        if self.lr.is_some() && c.step_iters == 0 && c.lbfgs.is_some() {
             bail!(
-                "--lr and --lr-final set AdamW's rate, and --preset {} runs only L-BFGS (on the final latent): \
+                "--lr sets AdamW's rate, and --preset {} runs only L-BFGS (on the final latent): \
                  add --final-optimizer adamw, or --step-iters N for AdamW after each unmasking step",
-                self.name()
+                self.preset.name()
             );
         }
 
         c.tolerance = (self.tolerance > 0.0).then_some(self.tolerance);
         Ok(c)
     }
-
-    pub fn name(&self) -> &'static str {
-        self.preset.preset().map_or("off", Preset::name)
-    }
-
-    /// What a row name adds when `config`'s polish departs from the preset's (`, no polish`,
-    /// `, polish 200`), so tables of both stay readable.
-    pub fn polish_suffix(&self, config: &OptimizationConfig) -> String {
-        let preset = self.preset.preset().map(OptimizationConfig::preset);
-        let (iters, handover) = preset.map_or((0, None), |p| (p.polish_iters, p.handover));
-        match (config.polish_iters, config.handover) {
-            (n, h) if n == iters && h == handover => String::new(),
-            (0, _) => ", no polish".to_string(),
-            (n, Some(h)) => format!(", polish {n} from {:.1} cm", h * 100.0),
-            (n, None) => format!(", polish {n}"),
-        }
-    }
-}
-
-/// What a row or curve name adds for a number of unmasking steps other than the sampler's
-/// default (`, 1 step`, `, 4 steps`), so tables of several runs stay readable.
-pub fn steps_suffix(steps: usize) -> String {
-    match steps {
-        n if n == GenerationConfig::default().steps => String::new(),
-        1 => ", 1 step".to_string(),
-        n => format!(", {n} steps"),
-    }
-}
-
-/// Total optimisation iterations one batch of `config` runs at most.
-pub fn planned_iterations(config: &OptimizationConfig, steps: usize) -> u64 {
-    (config.step_iters * steps + config.final_iters + config.polish_iters) as u64
 }

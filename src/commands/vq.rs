@@ -3,7 +3,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Subcommand;
 use maskcontrol_data::humanml3d::{read_features, write_features, write_joints, Dataset, Split};
-use maskcontrol_eval::reconstruction::mpjpe_mm;
+use maskcontrol_metrics::reconstruction::mpjpe_mm;
 use maskcontrol_motion::recover_from_ric;
 use maskcontrol_pipeline::reconstruct::reconstruct;
 use maskcontrol_pipeline::ModelDir;

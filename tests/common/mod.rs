@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Output;
+use std::sync::OnceLock;
 
 pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -12,6 +13,13 @@ pub fn repo() -> PathBuf {
 pub fn shared() -> PathBuf {
     let dir = std::env::var_os("MASKCONTROL_SHARED").map(PathBuf::from).unwrap_or_else(|| repo().join("../shared"));
     assert!(dir.join("data").is_dir(), "shared data not found at {} (set MASKCONTROL_SHARED)", dir.display());
+    dir
+}
+
+/// The sentence encoder `scripts/setup-text-encoder.sh` installs.
+pub fn text_encoder() -> PathBuf {
+    let dir = repo().join(maskcontrol_pipeline::text::DEFAULT_DIR);
+    assert!(dir.join("model.safetensors").is_file(), "run scripts/setup-text-encoder.sh");
     dir
 }
 
@@ -81,4 +89,38 @@ pub fn prepare_clips(root: &Path, clips: &[&str]) -> PathBuf {
     let o = maskcontrol(&["prepare", "bvh", "--input", path_str(&input), "--out", path_str(&out), "--mirror"]);
     assert!(o.status.success(), "{}", stderr(&o));
     out
+}
+
+/// The whole Bandai-Namco dataset as `scripts/prepare-bandai.sh` builds it (mirrored), prepared
+/// once per test binary into a temporary folder that lives as long as the process, for the
+/// tests that read a whole split.
+pub fn full_dataset() -> &'static Path {
+    static DATASET: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
+    let (_, data) = DATASET.get_or_init(|| {
+        let root = tempfile::tempdir().unwrap();
+        let data = root.path().join("bandai-namco-hml");
+        let o = maskcontrol(&[
+            "prepare",
+            "bvh",
+            "--input",
+            path_str(&bandai()),
+            "--preset",
+            "bandai-namco",
+            "--mirror",
+            "--out",
+            path_str(&data),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        (root, data)
+    });
+    data
+}
+
+/// The `loss` of every line of a run's `metrics.jsonl` that has one.
+pub fn losses(run: &Path) -> Vec<f64> {
+    std::fs::read_to_string(run.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["loss"].as_f64())
+        .collect()
 }

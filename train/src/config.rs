@@ -1,7 +1,9 @@
 //! Training configs in TOML. A model section names a preset (`paper`, `cpu`, `tiny`) and may
 //! override any of its fields; the other sections describe data, optimiser, loss and run.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+use maskcontrol_pipeline::LengthRule;
 
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -29,6 +31,55 @@ pub fn model_from_section<C: Serialize + DeserializeOwned>(section: &toml::Table
         object.insert(key.clone(), serde_json::to_value(v).map_err(|e| TrainError::Config(e.to_string()))?);
     }
     serde_json::from_value(value).map_err(|e| TrainError::Config(format!("[model]: {e}")))
+}
+
+/// `[data]` of the trainings on captioned motions: the masked and residual transformers, the
+/// regularizer and the evaluator.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CaptionedData {
+    /// HumanML3D-layout dataset folder; its Mean/Std normalise the motions.
+    pub dataset: PathBuf,
+    /// Model folder of the trained tokenizer (frozen), whose codes the transformers and the
+    /// regularizer learn; the evaluator reads motions and takes none.
+    #[serde(default)]
+    pub vq: Option<PathBuf>,
+    /// Sentence encoder folder (frozen) [default: `$MASKCONTROL_HOME`'s
+    /// data/text-encoder/all-MiniLM-L6-v2].
+    #[serde(default)]
+    pub text_encoder: Option<PathBuf>,
+    pub batch_size: usize,
+    /// Motions (or tagged sub-motions) shorter than this are skipped (HumanML3D: 40).
+    #[serde(default = "min_frames")]
+    pub min_frames: usize,
+    /// And longer than this (HumanML3D: 196, the generation canvas).
+    #[serde(default = "max_frames")]
+    pub max_frames: usize,
+}
+
+// The length rule's bounds do not depend on the tokenizer's down-sampling.
+pub(crate) fn min_frames() -> usize {
+    LengthRule::humanml3d(1).min_frames
+}
+
+pub(crate) fn max_frames() -> usize {
+    LengthRule::humanml3d(1).max_frames
+}
+
+impl CaptionedData {
+    /// The tokenizer folder (`vq`), which the token trainings need.
+    pub fn tokenizer(&self) -> Result<&Path> {
+        self.vq.as_deref().ok_or_else(|| TrainError::Config("[data] needs `vq`, the model folder of the trained tokenizer".into()))
+    }
+
+    /// `Ok` when `[data]` names a tokenizer exactly when `needs_tokenizer`.
+    pub fn check_tokenizer(&self, needs_tokenizer: bool, origin: &str) -> Result<()> {
+        match (needs_tokenizer, &self.vq) {
+            (true, None) => Err(TrainError::Config(format!("{origin}: [data] needs `vq`, the model folder of the trained tokenizer"))),
+            (false, Some(_)) => Err(TrainError::Config(format!("{origin}: [data] vq: this training reads motions, not tokens; remove it"))),
+            _ => Ok(()),
+        }
+    }
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]

@@ -3,47 +3,29 @@
 //! negatives (on label-generated captions, the same label).
 
 use std::collections::{HashMap, HashSet};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use maskcontrol_data::humanml3d::{Dataset, Split};
-use maskcontrol_eval::text_motion::{matching_score, r_precision};
-use maskcontrol_evaluator::{contrastive_loss, EvaluatorConfig, TextMotionEvaluator, MOTION_FEATURES};
+use maskcontrol_evaluator::{
+    contrastive_loss, embed_inputs, embedding_rows, evaluator_input, EvaluatorConfig, TextMotionEvaluator, MOTION_FEATURES,
+};
+use maskcontrol_metrics::text_motion::{matching_score, r_precision, EVALUATION_SEED};
 use maskcontrol_motion::{Features, Normalizer};
 use maskcontrol_pipeline::model_dir::{set_text_encoder, write_component};
 use maskcontrol_pipeline::text::TextEncoder;
-use maskcontrol_pipeline::text_motion_eval::{embed_inputs, evaluator_input, rows, EVALUATION_SEED};
 use maskcontrol_pipeline::LengthRule;
 use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{self, OptimSection, RunSection};
+use crate::config::{self, CaptionedData, OptimSection, RunSection};
 use crate::harness::{self, RunOptions, Step, Task, TrainSummary};
 use crate::rng::{generator, Stream};
 use crate::t2m::{captioned_parts, embed_cached, no_captioned_motion};
-use crate::transformers::{max_frames, min_frames};
 use crate::{Result, TrainError};
-
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct EvaluatorData {
-    /// HumanML3D-layout dataset folder; its Mean/Std normalise the motions.
-    pub dataset: PathBuf,
-    /// Sentence encoder folder (frozen) [default: `$MASKCONTROL_HOME`'s
-    /// data/text-encoder/all-MiniLM-L6-v2].
-    #[serde(default)]
-    pub text_encoder: Option<PathBuf>,
-    pub batch_size: usize,
-    /// Motions (or tagged sub-motions) shorter than this are skipped (HumanML3D: 40).
-    #[serde(default = "min_frames")]
-    pub min_frames: usize,
-    /// And longer than this (HumanML3D: 196).
-    #[serde(default = "max_frames")]
-    pub max_frames: usize,
-}
 
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -58,7 +40,7 @@ pub struct EvaluatorTrainConfig {
     /// A preset (`paper`, `cpu`, `tiny`) and overrides.
     #[serde(default)]
     pub model: toml::Table,
-    pub data: EvaluatorData,
+    pub data: CaptionedData,
     pub loss: EvaluatorLoss,
     pub optim: OptimSection,
     pub run: RunSection,
@@ -70,6 +52,7 @@ impl EvaluatorTrainConfig {
         if c.data.batch_size < 2 || c.run.iterations == 0 {
             return Err(TrainError::Config(format!("{origin}: batch_size must be at least 2 and iterations positive")));
         }
+        c.data.check_tokenizer(false, origin)?;
         if c.loss.temperature <= 0.0 {
             return Err(TrainError::Config(format!("{origin}: [loss] temperature must be positive")));
         }
@@ -214,7 +197,7 @@ pub fn embed_all(model: &TextMotionEvaluator, set: &CaptionedMotions, device: &D
     let inputs: Vec<Vec<f32>> = order.iter().map(|&i| set.motions[i].clone()).collect();
     let text: Vec<f32> = order.iter().flat_map(|&i| set.embeddings[set.captions[i][0] * set.dim..][..set.dim].iter().copied()).collect();
     let text = Tensor::<2>::from_data(TensorData::new(text, [order.len(), set.dim]), device);
-    (rows(model.embed_text(text)), embed_inputs(model, &inputs, device))
+    (embedding_rows(model.embed_text(text)), embed_inputs(model, &inputs, device))
 }
 
 pub struct EvaluatorTask {

@@ -10,21 +10,23 @@ use maskcontrol_mmm::masking::{cross_entropy, LossTokens};
 use maskcontrol_mmm::noise::{categorical, softmax};
 use maskcontrol_mmm::{MaskTransformer, MaskTransformerConfig};
 use maskcontrol_motion::tensor::recover_from_ric;
+use maskcontrol_motion::ControlTargets;
 use maskcontrol_motion::FEATURE_DIM;
 use maskcontrol_pipeline::model_dir::{copy_component, set_base, set_text_encoder, write_component, Component, ModelDir};
 use maskcontrol_pipeline::tensors::{floats, ints};
 use maskcontrol_regularizer::masks::sample_masks;
 use maskcontrol_regularizer::signal::current_from_ids;
-use maskcontrol_regularizer::{control_signal, ControlBranch, ControlMode, ControlTargets, LogitsRegularizerConfig};
+use maskcontrol_regularizer::{control_signal, ControlBranch, ControlMode, LogitsRegularizerConfig};
 use maskcontrol_rvq::DifferentiableExpectation;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
+use crate::config::CaptionedData;
 use crate::config::{self, OptimSection, RunSection};
 use crate::harness::{self, RunOptions, Step, Task, TrainSummary};
 use crate::rng::{generator, Stream};
 use crate::t2m::Batch;
-use crate::transformers::{corrupted, ids_tensor, Shared, T2mData, T2mTrainConfig};
+use crate::transformers::{corrupted, ids_tensor, Shared, T2mTrainConfig};
 use crate::{Result, TrainError};
 
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
@@ -35,12 +37,6 @@ pub struct RegularizerLoss {
     /// Weight of the L1 control loss through the differentiable expectation ("Motion
     /// Consistency Loss").
     pub ctrl: f64,
-    /// Decode the control loss's joints from the expectation embedding plus the ground-truth
-    /// residual layers' codes, instead of the base layer alone (the reference). At generation the
-    /// residual layers are added to whatever base codes the branch picked, and with dense targets
-    /// they move the motion off its path (RESULTS.md, "The residual layers undo a third").
-    #[serde(default)]
-    pub residual: bool,
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
@@ -51,24 +47,16 @@ pub struct ControlSection {
     /// The share of samples whose every token is masked, as the sampler's first step sees them
     /// (not in the reference, whose cosine ratio masks every token of a 49-token sequence only
     /// for about one sample in eleven). The first step lays out the whole motion, so a branch
-    /// that cannot steer from a blank sequence cannot steer at all (RESULTS.md, "The pelvis
+    /// that cannot steer from a blank sequence cannot steer at all (docs/results/regularizer.md, "The pelvis
     /// regularizer"). 0 is the reference's corruption.
     #[serde(default)]
     pub full_mask: f64,
-    /// The share of the other samples whose visible codes are, each with probability 1/2,
-    /// replaced by the code at the same position of the next sample in the batch (labels stay
-    /// this sample's own). Not in the reference. At generation the codes committed at early
-    /// steps come from the text alone and often contradict the targets; trained only on
-    /// ground-truth visible codes, the branch learns to keep whatever it sees, and cannot pull
-    /// the motion back (RESULTS.md, "The pelvis regularizer"). 0 is the reference's corruption.
-    #[serde(default)]
-    pub wrong_visible: f64,
     /// The share of the samples whose visible codes are the ones the branch itself draws from a
     /// blank sequence with the same targets (one draw per token from its softmax, as the
     /// sampler's first step commits codes), in the scheduled-sampling way; labels stay the ground truth.
     /// Not in the reference. Trained only on ground-truth visible codes, which agree with the
     /// targets, the branch steers a blank sequence but not one holding its own earlier picks
-    /// (RESULTS.md, "The pelvis regularizer: what more unmasking steps do to it"). Costs one more
+    /// (docs/results/regularizer.md, "The pelvis regularizer: what more unmasking steps do to it"). Costs one more
     /// forward pass of base and branch and one decode per batch. 0 is the reference's corruption.
     #[serde(default)]
     pub own_visible: f64,
@@ -82,7 +70,7 @@ pub struct RegularizerTrainConfig {
     #[serde(default)]
     pub model: toml::Table,
     /// `vq` names the model folder holding the tokenizer and the base masked transformer.
-    pub data: T2mData,
+    pub data: CaptionedData,
     pub control: ControlSection,
     pub loss: RegularizerLoss,
     pub optim: OptimSection,
@@ -95,6 +83,7 @@ impl RegularizerTrainConfig {
         if c.data.batch_size == 0 || c.run.iterations == 0 {
             return Err(TrainError::Config(format!("{origin}: batch_size and iterations must be positive")));
         }
+        c.data.check_tokenizer(true, origin)?;
         Ok(c)
     }
 }
@@ -121,7 +110,7 @@ pub struct RegularizerTask {
 
 impl RegularizerTask {
     pub fn new(config: &RegularizerTrainConfig, device: &Device) -> Result<Self> {
-        let folder = ModelDir::open(&config.data.vq)?;
+        let folder = ModelDir::open(config.data.tokenizer()?)?;
         folder.check_consistency()?;
         let base_config: MaskTransformerConfig = folder.config::<MaskTransformer>()?;
         let mut model_config: LogitsRegularizerConfig = config::model_from_section(&config.model, &REGULARIZER_PRESETS())?;
@@ -174,25 +163,16 @@ impl RegularizerTask {
         let (input, labels, padding) =
             corrupted(batch, self.shared.train.layers, &self.model_config.base, LossTokens::All, &mut || rng.random::<f64>(), device);
         let input = self.blank_some(input, &padding, &mut || rng.random::<f64>());
-        let input = self.contradict_some(input, batch, &mut || rng.random::<f64>())?;
         let targets = self.targets(batch, &mut || rng.random::<f64>(), device);
         // No text dropout: the reference trains the branch with the model in eval mode.
         let text = batch.text_tensor(self.shared.train.dim, device);
         let input = self.own_some(frozen, branch, (input, &padding, &text), &targets, &mut || rng.random::<f64>())?;
         let signal = control_signal(&targets, current_from_ids(des, input.clone()), &self.model_config.joints);
         let logits = branch.logits(base, base.embed_ids(input), text, padding.clone(), signal);
-        let residual = (self.config.loss.residual && self.shared.train.layers > 1).then(|| self.residual_latent(des, batch, device));
-        let joints = des.joints_of_logits(logits.clone(), residual.as_ref(), &padding, 1.0, None);
+        let joints = des.joints_of_logits(logits.clone(), None, &padding, 1.0, None);
         let l1 = control_l1(joints, &targets);
         let (ce, accuracy) = cross_entropy(logits, labels);
         Ok((ce, accuracy, l1, targets))
-    }
-
-    /// The ground-truth residual layers' codes of `batch`, summed, `[b, n, code_dim]`.
-    fn residual_latent(&self, des: &DifferentiableExpectation, batch: &Batch, device: &Device) -> Tensor<3> {
-        let (b, n, layers) = (batch.size(), batch.n, self.shared.train.layers);
-        let ids: Vec<Tensor<2, Int>> = (1..layers).map(|l| ids_tensor(batch.layer(l, layers, 0), b, n, device)).collect();
-        des.code_latent(&ids, 1)
     }
 
     /// `input` `[b, n]` with every non-pad token of a `full_mask` share of the samples masked.
@@ -203,22 +183,6 @@ impl RegularizerTask {
         }
         let blank: Vec<bool> = (0..input.dims()[0]).map(|_| uniform() < share).collect();
         mask_samples(input, padding, &blank, self.model_config.base.mask_id())
-    }
-
-    /// `input` `[b, n]` with visible codes of a `wrong_visible` share of the samples taken from
-    /// the next sample's ground truth.
-    fn contradict_some(&self, input: Tensor<2, Int>, batch: &Batch, uniform: &mut dyn FnMut() -> f64) -> Result<Tensor<2, Int>> {
-        let share = self.config.control.wrong_visible;
-        if share <= 0.0 || batch.size() < 2 {
-            return Ok(input);
-        }
-        let [b, n] = input.dims();
-        let device = input.device();
-        let mut ids = ints(input)?;
-        let truth = batch.layer(0, self.shared.train.layers, self.model_config.base.pad_id() as i64);
-        let codes = self.model_config.base.num_codes as i64;
-        contradict_samples(&mut ids, &truth, &batch.lens, codes, share, uniform);
-        Ok(ids_tensor(ids, b, n, &device))
     }
 
     /// `input` `[b, n]` with the visible codes of an `own_visible` share of the samples replaced
@@ -262,26 +226,6 @@ impl RegularizerTask {
         let padding = maskcontrol_mmm::generate::padding_mask(&batch.lens, n, device);
         let latent = maskcontrol_rvq::expectation::zero_padding(des.code_latent(&[ids], 0), &padding);
         control_l1(des.joints(latent), targets).into_scalar::<f32>() as f64
-    }
-}
-
-/// In a `share` of the samples of `ids` (`[b, n]` flat, `n = ids.len() / lens.len()`), every
-/// visible code (below `codes`) within both its own and the next sample's length becomes, one in
-/// two, the next sample's ground-truth code from `truth` (the same layout).
-fn contradict_samples(ids: &mut [i64], truth: &[i64], lens: &[usize], codes: i64, share: f64, uniform: &mut dyn FnMut() -> f64) {
-    let b = lens.len();
-    let n = ids.len() / b;
-    for k in 0..b {
-        if uniform() >= share {
-            continue;
-        }
-        let other = (k + 1) % b;
-        for p in 0..lens[k].min(lens[other]) {
-            let i = k * n + p;
-            if ids[i] < codes && uniform() < 0.5 {
-                ids[i] = truth[other * n + p];
-            }
-        }
     }
 }
 
@@ -363,7 +307,7 @@ impl Task for RegularizerTask {
     }
 
     fn save(&self, out: &Path, model: &ControlBranch) -> Result<()> {
-        let from = &self.config.data.vq;
+        let from = self.config.data.tokenizer()?;
         copy_component(from, out, "vq")?;
         copy_component(from, out, MaskTransformer::NAME)?;
         if ModelDir::open(from)?.has("residual") {
@@ -401,35 +345,16 @@ mod tests {
     }
 
     #[test]
-    fn a_contradicted_sample_takes_visible_codes_from_the_next_one() {
-        // Codes are below 10, 10 is the mask id and 11 the pad id. Sample 0 (3 tokens) is
-        // contradicted, sample 1 (2 tokens) is not.
-        let truth = vec![1i64, 2, 3, 4, 5, 11];
-        let mut ids = vec![1i64, 10, 3, 4, 5, 11];
-        // The draws: sample 0 is picked (0.0 < share) and its position 0 swaps (0.1 < 0.5);
-        // position 1 is masked and keeps its mask without a draw, position 2 lies beyond
-        // sample 1's length; sample 1 is not picked (0.9).
-        let mut draws = [0.0, 0.1, 0.9].into_iter();
-        contradict_samples(&mut ids, &truth, &[3, 2], 10, 0.5, &mut || draws.next().unwrap());
-        assert_eq!(ids, vec![4, 10, 3, 4, 5, 11]);
-        assert!(draws.next().is_none(), "one draw per sample and one per visible shared position");
-    }
-
-    #[test]
     fn the_committed_regularizer_configs_parse() {
         for (name, text) in [
             ("regularizer.toml", include_str!("../../configs/cpu/regularizer.toml")),
             ("regularizer-text-free.toml", include_str!("../../configs/cpu/regularizer-text-free.toml")),
-            ("regularizer-pelvis.toml", include_str!("../../configs/cpu/regularizer-pelvis.toml")),
-            ("regularizer-pelvis-text-free.toml", include_str!("../../configs/cpu/regularizer-pelvis-text-free.toml")),
             ("regularizer-pelvis-own.toml", include_str!("../../configs/cpu/regularizer-pelvis-own.toml")),
-            ("regularizer-pelvis-residual.toml", include_str!("../../configs/cpu/regularizer-pelvis-residual.toml")),
             ("regularizer-pelvis-synthetic.toml", include_str!("../../configs/cpu/regularizer-pelvis-synthetic.toml")),
             ("paper/regularizer.toml", include_str!("../../configs/paper/regularizer.toml")),
         ] {
             let c = RegularizerTrainConfig::parse(text, name).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert_eq!(c.control.own_visible > 0.0, name.contains("own"), "{name}");
-            assert_eq!(c.loss.residual, name.contains("residual"), "{name}");
         }
     }
 

@@ -16,8 +16,6 @@ use burn::tensor::TensorData;
 use maskcontrol_data::humanml3d::{Dataset, Split, FPS};
 use maskcontrol_motion::{Features, Normalizer, FEATURE_DIM};
 use maskcontrol_rvq::RvqVae;
-use rand::distr::weighted::WeightedIndex;
-use rand::distr::Distribution as _;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
@@ -25,9 +23,6 @@ use crate::{Result, TrainError};
 use maskcontrol_pipeline::tensors::ints;
 use maskcontrol_pipeline::text::TextEncoder;
 use maskcontrol_pipeline::LengthRule;
-
-/// The length buckets of `[data] balance_styles`: 40 frames, two seconds, ten tokens.
-pub const STYLE_BUCKET_FRAMES: usize = 40;
 
 /// One training sample: a motion's tokens and the captions that describe it.
 #[derive(Clone, Debug)]
@@ -53,8 +48,6 @@ pub struct TextMotion {
     pub layers: usize,
     /// The tokenizer's down-sampling (crops are in whole tokens).
     pub frames_per_token: usize,
-    /// How often [`TextMotion::random_batch`] draws each sample, when not uniformly.
-    pub draw: Option<WeightedIndex<f64>>,
 }
 
 /// A cropped, padded batch: ids `[b, n, layers]` (padding: -1), token counts, text embeddings.
@@ -119,37 +112,14 @@ impl TextMotion {
             return Err(no_captioned_motion(dataset, split, lengths));
         }
         let embeddings = embed_cached(encoder, &captions, cache, device)?;
-        Ok(Self {
-            samples,
-            captions,
-            embeddings,
-            dim: encoder.dim(),
-            layers: vq.num_quantizers(),
-            frames_per_token: vq.downsampling(),
-            draw: None,
-        })
-    }
-
-    /// Draw the samples so that within each group of one content and one length bucket every
-    /// style is drawn equally often, the group as often as before. On Bandai-Namco the long
-    /// walks are the slow styles (every walk crosses the same capture area), so a model drawing
-    /// clips uniformly learns "long = slow" and walks a plain caption at 192 frames at half its
-    /// speed (RESULTS.md, "The cause: the length"). Content and style come from names of the
-    /// form `<set>_<content>_<style>_<take>`; other names form one style per group.
-    pub fn balance_styles(&mut self, bucket_frames: usize) {
-        let clips: Vec<(&str, usize)> = self.samples.iter().map(|s| (s.id.as_str(), s.frames)).collect();
-        let weights = style_weights(&clips, bucket_frames);
-        self.draw = Some(WeightedIndex::new(weights).expect("positive weights for a non-empty set"));
+        Ok(Self { samples, captions, embeddings, dim: encoder.dim(), layers: vq.num_quantizers(), frames_per_token: vq.downsampling() })
     }
 
     /// A random training batch: random samples, random captions, MoMask's random crops.
     pub fn random_batch(&self, rng: &mut ChaCha8Rng, batch: usize) -> Batch {
         let picks: Vec<(usize, usize, usize, usize)> = (0..batch)
             .map(|_| {
-                let index = match &self.draw {
-                    Some(draw) => draw.sample(rng),
-                    None => rng.random_range(0..self.samples.len()),
-                };
+                let index = rng.random_range(0..self.samples.len());
                 let s = &self.samples[index];
                 let caption = s.captions[rng.random_range(0..s.captions.len())];
                 let tokens = s.tokens.len();
@@ -188,33 +158,6 @@ impl TextMotion {
         }
         Batch { ids, lens: picks.iter().map(|p| p.3).collect(), n, text, features }
     }
-}
-
-/// The draw weight of each clip `(name, frames)`: a group (one content, one length bucket of
-/// `bucket_frames`) keeps its size as total weight, split equally among its styles, and each
-/// style's share equally among its clips.
-fn style_weights(clips: &[(&str, usize)], bucket_frames: usize) -> Vec<f64> {
-    type Group = (String, usize);
-    let keys: Vec<(Group, String)> = clips
-        .iter()
-        .map(|(name, frames)| {
-            let mut parts = name.split('_');
-            let content = parts.nth(1).unwrap_or("").to_string();
-            let style = parts.next().unwrap_or("").to_string();
-            ((content, frames / bucket_frames.max(1)), style)
-        })
-        .collect();
-    let mut group: HashMap<&Group, usize> = HashMap::new();
-    let mut styled: HashMap<(&Group, &str), usize> = HashMap::new();
-    for (g, style) in &keys {
-        *group.entry(g).or_default() += 1;
-        *styled.entry((g, style.as_str())).or_default() += 1;
-    }
-    let mut styles: HashMap<&Group, usize> = HashMap::new();
-    for (g, _) in styled.keys() {
-        *styles.entry(g).or_default() += 1;
-    }
-    keys.iter().map(|(g, style)| group[g] as f64 / (styles[g] * styled[&(g, style.as_str())]) as f64).collect()
 }
 
 impl Batch {
@@ -288,31 +231,4 @@ pub(crate) fn embed_cached(encoder: &TextEncoder, captions: &[String], cache: Op
     }
     let refs: Vec<&str> = captions.iter().map(String::as_str).collect();
     Ok(encoder.embed(&refs, 128, device)?.into_iter().flatten().collect())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn balanced_styles_share_each_length_bucket_equally() {
-        // Long walks: three elderly, one normal; one short brisk walk; a bow in the long bucket.
-        let clips = [
-            ("d_walk_elderly_001", 192),
-            ("d_walk_elderly_002", 196),
-            ("d_walk_elderly_003", 180),
-            ("d_walk_normal_001", 190),
-            ("d_walk_brisk_001", 120),
-            ("d_bow_normal_001", 190),
-        ];
-        let w = style_weights(&clips, STYLE_BUCKET_FRAMES);
-        // The long-walk bucket (160..199 frames) keeps its weight of 4, half each style.
-        assert!((w[0] + w[1] + w[2] - 2.0).abs() < 1e-12);
-        assert!((w[3] - 2.0).abs() < 1e-12);
-        assert_eq!(w[0], w[1]);
-        // Alone in its group, a clip keeps weight 1; another content is another group.
-        assert_eq!((w[4], w[5]), (1.0, 1.0));
-        // Names without a style: one style per group, every clip weight 1.
-        assert_eq!(style_weights(&[("000001", 100), ("000002", 104)], STYLE_BUCKET_FRAMES), vec![1.0, 1.0]);
-    }
 }

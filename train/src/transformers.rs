@@ -13,7 +13,7 @@ use maskcontrol_motion::Normalizer;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{self, OptimSection, RunSection};
+use crate::config::{self, CaptionedData, OptimSection, RunSection};
 use crate::harness::{self, RunOptions, Step, Task, TrainSummary};
 use maskcontrol_pipeline::model_dir::{
     check_destination, copy_component, set_text_encoder, write_component, Component, ModelDir, TokenizerRef,
@@ -25,52 +25,12 @@ use crate::rng::{generator, Stream};
 use crate::t2m::{Batch, TextMotion};
 use crate::{Result, TrainError};
 
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct T2mData {
-    /// HumanML3D-layout dataset folder.
-    pub dataset: PathBuf,
-    /// Model folder of the trained tokenizer (frozen).
-    pub vq: PathBuf,
-    /// Sentence encoder folder (frozen) [default: `$MASKCONTROL_HOME`'s
-    /// data/text-encoder/all-MiniLM-L6-v2].
-    #[serde(default)]
-    pub text_encoder: Option<PathBuf>,
-    pub batch_size: usize,
-    /// Motions (or tagged sub-motions) shorter than this are skipped (HumanML3D: 40).
-    #[serde(default = "min_frames")]
-    pub min_frames: usize,
-    /// And longer than this (HumanML3D: 196, the generation canvas).
-    #[serde(default = "max_frames")]
-    pub max_frames: usize,
-    /// Draw the training clips so that, among the clips of one content and one 40-frame length
-    /// bucket, every style comes up equally often (`TextMotion::balance_styles`); off by default.
-    #[serde(default)]
-    pub balance_styles: bool,
-}
-
-// The length rule's bounds do not depend on the tokenizer's down-sampling.
-pub(crate) fn min_frames() -> usize {
-    LengthRule::humanml3d(1).min_frames
-}
-
-pub(crate) fn max_frames() -> usize {
-    LengthRule::humanml3d(1).max_frames
-}
-
 #[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct T2mLoss {
     /// Cross-entropy on all tokens (MaskControl) or on masked ones only (MoMask).
     #[serde(default)]
     pub tokens: LossTokens,
-    /// MaskControl's "logit noise" input (reference §3.2): a code at an input position enters
-    /// as `(one_hot(id) + N(0, logit_noise^2)) @ token_emb[..codes]` instead of its row of the
-    /// table, so that the base learns to read soft embeddings, which is what the sampler feeds
-    /// it back between unmasking steps. Mask and pad positions keep their own rows. Off
-    /// without a value (MoMask's hard embeddings); the reference's option uses 0.1.
-    #[serde(default)]
-    pub logit_noise: Option<f64>,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -78,7 +38,7 @@ pub struct T2mLoss {
 pub struct T2mTrainConfig {
     #[serde(default)]
     pub model: toml::Table,
-    pub data: T2mData,
+    pub data: CaptionedData,
     pub optim: OptimSection,
     #[serde(default)]
     pub loss: T2mLoss,
@@ -104,9 +64,7 @@ impl T2mTrainConfig {
         if c.data.batch_size == 0 || c.run.iterations == 0 {
             return Err(TrainError::Config(format!("{origin}: batch_size and iterations must be positive")));
         }
-        if c.loss.logit_noise.is_some_and(|v| !(v.is_finite() && v >= 0.0)) {
-            return Err(TrainError::Config(format!("{origin}: [loss] logit_noise must be a standard deviation >= 0")));
-        }
+        c.data.check_tokenizer(true, origin)?;
         if c.finetune.is_some() && !c.model.is_empty() {
             return Err(TrainError::Config(format!(
                 "{origin}: a [finetune] run takes its model from the folder it starts from; remove [model]"
@@ -138,12 +96,12 @@ impl Shared {
         keep_features: bool,
         device: &Device,
     ) -> Result<Self> {
-        let vq_dir = ModelDir::open(&config.data.vq)?;
+        let vq_dir = ModelDir::open(config.data.tokenizer()?)?;
         let tokenizer = vq_dir.tokenizer_ref()?;
         if tokenizer.codes != codes {
             return Err(TrainError::Config(format!(
                 "[model] num_codes is {codes}, but the tokenizer in {} has {} codes",
-                config.data.vq.display(),
+                config.data.tokenizer()?.display(),
                 tokenizer.codes
             )));
         }
@@ -164,7 +122,7 @@ impl Shared {
         std::fs::create_dir_all(&cache).map_err(|e| TrainError::Checkpoint(format!("{}: cannot create: {e}", cache.display())))?;
         let inner = device.clone().inner();
         let lengths = LengthRule { min_frames: config.data.min_frames, max_frames: config.data.max_frames, multiple: vq.downsampling() };
-        let mut train = TextMotion::load(
+        let train = TextMotion::load(
             &dataset,
             Split::Train,
             &normalizer,
@@ -175,9 +133,6 @@ impl Shared {
             keep_features,
             &inner,
         )?;
-        if config.data.balance_styles {
-            train.balance_styles(crate::t2m::STYLE_BUCKET_FRAMES);
-        }
         let val =
             TextMotion::load(&dataset, Split::Val, &normalizer, &vq, &encoder, lengths, Some(&cache.join("val")), keep_features, &inner)
                 .ok();
@@ -193,7 +148,7 @@ impl Shared {
     }
 
     fn save<C: Component>(&self, out: &Path, config: &C::Config, model: &C) -> Result<()> {
-        copy_component(&self.config.data.vq, out, "vq")?;
+        copy_component(self.config.data.tokenizer()?, out, "vq")?;
         write_component(out, config, model, &self.normalizer, Some(&self.config.data.dataset), Some(self.tokenizer.clone()))?;
         Ok(set_text_encoder(out, &self.text_encoder, self.train.dim)?)
     }
@@ -236,7 +191,7 @@ impl MmmTask {
                 return Err(TrainError::Config(format!(
                     "[finetune] from {}: its masked transformer was trained on another tokenizer than [data] vq = {} ({})",
                     dir.root.display(),
-                    config.data.vq.display(),
+                    config.data.tokenizer()?.display(),
                     shared.tokenizer
                 )));
             }
@@ -270,37 +225,6 @@ pub(crate) fn corrupted(
     (ids_tensor(c.input, b, n, device), ids_tensor(c.labels, b, n, device), padding_mask(&batch.lens, n, device))
 }
 
-/// Input embeddings `[b, n, code_dim]` of `ids` with the reference's logit noise: codes as
-/// `(one_hot(id) + N(0, std^2)) @ code_table`, the mask and pad tokens as their own rows. The
-/// noise is drawn on the host from `uniform`, so a resumed run draws the same numbers.
-pub(crate) fn noisy_code_embeddings(model: &MaskTransformer, ids: Tensor<2, Int>, std: f64, uniform: &mut dyn FnMut() -> f64) -> Tensor<3> {
-    let [b, n] = ids.dims();
-    let device = ids.device();
-    let codes = model.num_codes();
-    let host: Vec<i64> = ids.clone().into_data().convert::<i64>().try_to_vec::<i64>().expect("Int tensor data");
-    let mut weights = Vec::with_capacity(b * n * codes);
-    for id in &host {
-        let is_code = (*id as usize) < codes;
-        for c in 0..codes {
-            let hot = if is_code && c as i64 == *id { 1.0 } else { 0.0 };
-            weights.push(if is_code { (hot + std * standard_normal(uniform)) as f32 } else { 0.0 });
-        }
-    }
-    let weights = Tensor::<2>::from_data(TensorData::new(weights, [b * n, codes]), &device);
-    let table = model.code_table();
-    let d = table.dims()[1];
-    let soft = weights.matmul(table).reshape([b, n, d]);
-    let special: Vec<bool> = host.iter().map(|id| *id as usize >= codes).collect();
-    let special = Tensor::<3, Bool>::from_data(TensorData::new(special, [b, n, 1]), &device);
-    soft.mask_where(special.expand([b, n, d]), model.embed_ids(ids))
-}
-
-/// One draw of N(0, 1) by Box-Muller from two uniforms.
-fn standard_normal(uniform: &mut dyn FnMut() -> f64) -> f64 {
-    let u1 = uniform().max(1e-300);
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * uniform()).cos()
-}
-
 impl Task for MmmTask {
     type Model = MaskTransformer;
 
@@ -316,13 +240,7 @@ impl Task for MmmTask {
         let mut rng = generator(seed, iteration, Stream::Model);
         let text = self.shared.text(&batch, self.model_config.cond_drop_prob, &mut rng, device);
         let (input, labels, padding) = self.corrupted(&batch, &mut || rng.random::<f64>(), device);
-        let logits = match self.shared.config.loss.logit_noise {
-            Some(std) if std > 0.0 => {
-                let embeddings = noisy_code_embeddings(model, input, std, &mut || rng.random::<f64>());
-                model.forward_embeddings(embeddings, text, padding)
-            }
-            _ => model.forward_ids(input, text, padding),
-        };
+        let logits = model.forward_ids(input, text, padding);
         let (loss, accuracy) = cross_entropy(logits, labels);
         Ok(Step { loss, logs: vec![("accuracy", accuracy)], after: None })
     }
@@ -473,15 +391,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_logit_noise_config_parses_and_a_negative_noise_is_refused() {
-        let text = include_str!("../../configs/cpu/mmm-logit-noise.toml");
-        assert_eq!(T2mTrainConfig::parse(text, "mmm-logit-noise.toml").unwrap().loss.logit_noise, Some(0.1));
-        let negative = text.replace("logit_noise = 0.1", "logit_noise = -0.1");
-        let err = T2mTrainConfig::parse(&negative, "bad.toml").unwrap_err().to_string();
-        assert!(err.contains("bad.toml") && err.contains("logit_noise"), "{err}");
-    }
-
-    #[test]
     fn a_continued_run_takes_its_model_from_the_start_folder() {
         let text = include_str!("../../configs/cpu/mmm-continue.toml");
         let config = T2mTrainConfig::parse(text, "mmm-continue.toml").unwrap();
@@ -489,24 +398,5 @@ mod tests {
         let both = format!("[model]\npreset = \"cpu\"\n{text}");
         let err = T2mTrainConfig::parse(&both, "both.toml").unwrap_err().to_string();
         assert!(err.contains("both.toml") && err.contains("remove [model]"), "{err}");
-    }
-
-    #[test]
-    fn logit_noise_perturbs_codes_only_and_vanishes_at_zero() {
-        let device = Device::flex();
-        let model = MaskTransformerConfig::tiny().init(&device);
-        let (mask, pad) = (model.mask_id() as i64, model.pad_id() as i64);
-        let ids = Tensor::<2, Int>::from_data(TensorData::new(vec![3i64, mask, 0, pad], [2, 2]), &device);
-        let hard = model.embed_ids(ids.clone());
-        let mut draws = (1..).map(|k| (k as f64 * 0.618_033_988_75).fract());
-        let diff = |std: f64, draws: &mut dyn Iterator<Item = f64>| -> Vec<f32> {
-            let noisy = noisy_code_embeddings(&model, ids.clone(), std, &mut || draws.next().unwrap());
-            let d = (noisy - hard.clone()).abs().sum_dim(2);
-            d.into_data().convert::<f32>().try_to_vec::<f32>().unwrap()
-        };
-        assert!(diff(0.0, &mut draws).iter().all(|d| *d < 1e-5), "without noise a code enters as its own row");
-        let noisy = diff(0.1, &mut draws);
-        assert!(noisy[0] > 1e-3 && noisy[2] > 1e-3, "codes are perturbed: {noisy:?}");
-        assert_eq!((noisy[1], noisy[3]), (0.0, 0.0), "mask and pad keep their rows");
     }
 }

@@ -7,7 +7,6 @@ use burn::tensor::TensorData;
 use maskcontrol_data::humanml3d::{Dataset, Split};
 use maskcontrol_motion::tensor::{recover_from_ric as recover_tensor, NormalizerTensors};
 use maskcontrol_motion::{recover_from_ric, Features, Normalizer, FEATURE_DIM};
-use maskcontrol_rvq::model::smooth_l1;
 use maskcontrol_rvq::{reconstruction_loss, RvqVae, RvqVaeConfig};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
@@ -17,7 +16,7 @@ use crate::data::{LengthGroups, MotionSet};
 use crate::harness::{self, RunOptions, Step, Task, TrainSummary};
 use crate::rng::{generator, Stream};
 use crate::{Result, TrainError};
-use maskcontrol_eval::reconstruction::{mpjpe_mm, root_aligned_mpjpe_mm, CodebookUsage};
+use maskcontrol_metrics::reconstruction::{mpjpe_mm, root_aligned_mpjpe_mm, CodebookUsage};
 use maskcontrol_pipeline::model_dir::{check_tokenizer_destination, write_component, ModelDir};
 use maskcontrol_pipeline::tensors::{floats, ints};
 
@@ -31,28 +30,10 @@ pub struct VqLoss {
     pub ric_weight: f64,
     #[serde(default = "commit")]
     pub commit_weight: f64,
-    /// Extra weight on the root channels 0..4 (angular and linear velocity, height): errors
-    /// there integrate into drift of the whole body. 0 = MoMask's loss.
-    #[serde(default)]
-    pub root_weight: f64,
     /// Weight of an L1 loss (metres) on the global joint positions recovered from the
     /// reconstructed window, which penalises root drift directly. 0 = MoMask's loss.
     #[serde(default)]
     pub position_weight: f64,
-    /// How the global-position errors are averaged: `l1` (every error pulls equally) or `rms`
-    /// (the root of the mean squared error, in metres too, so the same weights apply; its
-    /// gradient grows with the error, so the windows that drift most pull hardest, as they do
-    /// in the global MPJPE).
-    #[serde(default)]
-    pub position_norm: PositionNorm,
-}
-
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
-#[serde(rename_all = "lowercase")]
-pub enum PositionNorm {
-    #[default]
-    L1,
-    Rms,
 }
 
 fn half() -> f64 {
@@ -65,7 +46,7 @@ fn commit() -> f64 {
 
 impl Default for VqLoss {
     fn default() -> Self {
-        Self { ric_weight: half(), commit_weight: commit(), root_weight: 0.0, position_weight: 0.0, position_norm: PositionNorm::L1 }
+        Self { ric_weight: half(), commit_weight: commit(), position_weight: 0.0 }
     }
 }
 
@@ -307,32 +288,13 @@ fn dead_code_fraction(model: &RvqVae, layer: usize, threshold: f64) -> f64 {
     counts.iter().filter(|c| (**c as f64) < threshold).count() as f64 / counts.len().max(1) as f64
 }
 
-/// The optional root and global-position terms of the tokenizer loss.
-fn extra_losses(pred: &Tensor<3>, target: &Tensor<3>, loss: &VqLoss, stats: &NormalizerTensors) -> Option<Tensor<1>> {
-    let mut total: Option<Tensor<1>> = None;
-    let mut add = |t: Tensor<1>| {
-        total = Some(match total.take() {
-            Some(a) => a + t,
-            None => t,
-        })
-    };
-    if loss.root_weight > 0.0 {
-        add(smooth_l1(pred.clone().narrow(2, 0, 4), target.clone().narrow(2, 0, 4)) * loss.root_weight);
-    }
-    if loss.position_weight > 0.0 {
+/// The optional global-position term of the tokenizer loss: L1 (metres) on the joints
+/// recovered from the reconstructed window.
+fn position_loss(pred: &Tensor<3>, target: &Tensor<3>, loss: &VqLoss, stats: &NormalizerTensors) -> Option<Tensor<1>> {
+    (loss.position_weight > 0.0).then(|| {
         let joints = |x: &Tensor<3>| recover_tensor(stats.denormalize(x.clone()));
-        add(position_norm(joints(pred) - joints(target).detach(), loss.position_norm) * loss.position_weight);
-    }
-    total
-}
-
-/// The global-position error (metres) averaged as `norm` says.
-fn position_norm(error: Tensor<4>, norm: PositionNorm) -> Tensor<1> {
-    match norm {
-        PositionNorm::L1 => error.abs().mean(),
-        // The epsilon keeps the gradient of the square root finite at a perfect fit.
-        PositionNorm::Rms => (error.powi_scalar(2).mean() + 1e-8).sqrt(),
-    }
+        (joints(pred) - joints(target).detach()).abs().mean() * loss.position_weight
+    })
 }
 
 /// The tokenizer as a [`Task`] of the shared training loop.
@@ -472,7 +434,7 @@ impl VqTask {
         after: Option<harness::AfterStep<RvqVae>>,
     ) -> Step<RvqVae> {
         let loss_config = &self.config.loss;
-        let extra = extra_losses(&reconstruction, &target, loss_config, &self.norm_tensors);
+        let extra = position_loss(&reconstruction, &target, loss_config, &self.norm_tensors);
         let commit_weight = if commit.is_some() { loss_config.commit_weight } else { 0.0 };
         let commit = commit.unwrap_or_else(|| Tensor::<1>::zeros([1], &target.device()));
         let mut loss = reconstruction_loss(reconstruction, target, commit, loss_config.ric_weight, commit_weight);
@@ -540,21 +502,34 @@ mod tests {
     use super::*;
 
     #[test]
-    fn position_norms_average_the_errors_as_named() {
+    fn the_position_term_is_the_mean_absolute_joint_error() {
         let device = Device::flex();
-        // Errors of 3 and 4 cm: L1 3.5 cm, RMS sqrt(12.5) = 3.536 cm.
-        let error = Tensor::<4>::from_data(TensorData::new(vec![0.03f32, -0.04], [1, 1, 1, 2]), &device);
-        let value = |norm| position_norm(error.clone(), norm).into_scalar::<f32>() as f64;
-        assert!((value(PositionNorm::L1) - 0.035).abs() < 1e-6);
-        assert!((value(PositionNorm::Rms) - 12.5f64.sqrt() / 100.0).abs() < 1e-6);
-    }
-
-    #[test]
-    fn the_position_norm_is_read_from_the_config_and_unknown_ones_are_refused() {
-        let parse = |text: &str| toml::from_str::<VqLoss>(text);
-        assert_eq!(parse("position_weight = 2.0").unwrap().position_norm, PositionNorm::L1);
-        assert_eq!(parse("position_norm = \"rms\"").unwrap().position_norm, PositionNorm::Rms);
-        let error = parse("position_norm = \"l2\"").unwrap_err().to_string();
-        assert!(error.contains("l2") && error.contains("rms"), "{error}");
+        let unit =
+            maskcontrol_motion::Normalizer::new(vec![0.0; maskcontrol_motion::FEATURE_DIM], vec![1.0; maskcontrol_motion::FEATURE_DIM])
+                .unwrap();
+        let stats = NormalizerTensors::new(&unit, &device);
+        let still = Tensor::<3>::zeros([1, 4, maskcontrol_motion::FEATURE_DIM], &device);
+        // The root 0.1 m higher in every frame; the expected error from the host-side recovery.
+        let raised = still.clone().slice_assign([0..1, 0..4, 3..4], Tensor::full([1, 4, 1], 0.1, &device));
+        let host = |f: f64| {
+            let mut frame = [0.0; maskcontrol_motion::FEATURE_DIM];
+            frame[3] = f;
+            maskcontrol_motion::recover_from_ric(&maskcontrol_motion::Features { frames: vec![frame; 4] })
+        };
+        let (a, b) = (host(0.1), host(0.0));
+        let diffs: Vec<f64> = a
+            .frames
+            .iter()
+            .zip(&b.frames)
+            .flat_map(|(p, q)| p.iter().zip(q).flat_map(|(x, y)| (0..3).map(move |i| (x[i] - y[i]).abs())))
+            .collect();
+        let expected = 2.0 * diffs.iter().sum::<f64>() / diffs.len() as f64;
+        assert!(expected > 0.0);
+        let loss = VqLoss { position_weight: 2.0, ..VqLoss::default() };
+        let value = position_loss(&raised, &still, &loss, &stats).unwrap().into_scalar::<f32>();
+        assert!((f64::from(value) - expected).abs() < 1e-5, "{value} against {expected}");
+        assert!(position_loss(&raised, &still, &VqLoss::default(), &stats).is_none(), "weight 0: no term");
+        let error = toml::from_str::<VqLoss>("root_weight = 5.0").unwrap_err().to_string();
+        assert!(error.contains("root_weight"), "a retired key is refused by name: {error}");
     }
 }

@@ -8,11 +8,8 @@ use crate::LbfgsSettings;
 /// (0.5, 0.9), weight decay 1e-6; epsilon 1e-8 is PyTorch's default, Burn's is 1e-5).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AdamSettings {
+    /// Constant over a stage, as the reference keeps it.
     pub lr: f64,
-    /// With a value, the rate falls geometrically from `lr` at a stage's first iteration to
-    /// this at its last (the reference keeps `lr` throughout).
-    #[serde(default)]
-    pub lr_final: Option<f64>,
     pub beta1: f32,
     pub beta2: f32,
     pub epsilon: f32,
@@ -21,47 +18,45 @@ pub struct AdamSettings {
 
 impl Default for AdamSettings {
     fn default() -> Self {
-        Self { lr: 0.06, lr_final: None, beta1: 0.5, beta2: 0.9, epsilon: 1e-8, weight_decay: 1e-6 }
-    }
-}
-
-impl AdamSettings {
-    /// The rate of iteration `it` of a stage of `iterations`.
-    pub fn lr_at(&self, it: usize, iterations: usize) -> f64 {
-        match self.lr_final {
-            Some(end) if iterations > 1 => self.lr * (end / self.lr).powf(it as f64 / (iterations - 1) as f64),
-            _ => self.lr,
-        }
+        Self { lr: 0.06, beta1: 0.5, beta2: 0.9, epsilon: 1e-8, weight_decay: 1e-6 }
     }
 }
 
 /// How much optimisation to run. The `paper-*` presets are the paper's three schedules
 /// (appendix A.6, Table 8: AdamW per step and on the final latent). The others optimise only
-/// the final latent, by L-BFGS, with pass budgets chosen on the validation split (RESULTS.md,
+/// the final latent, by L-BFGS, with pass budgets chosen on the validation split (docs/results/control.md,
 /// "L-BFGS on the final latent"): `fast` reaches what `paper-fast` reaches, `balanced`
 /// accurate-level precision on the evaluation protocol (targets from a clip's own motion),
 /// `medium` what `paper-medium` reaches, and `accurate` every target within 1 mm, also on
 /// requests far from what the text gives (circles, a hand above the head, a sharp turn, a
 /// zigzag), by running the latent until every target is within 3 cm and polishing the decoded
 /// features from there ([`crate::polish_features`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+///
+/// With the `clap` feature it is also the command line's `--preset` value; the doc comments
+/// of the variants are its help, so they speak to users.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Preset {
-    /// `FAST_PASSES` L-BFGS passes on the final latent.
+    /// 10 L-BFGS passes on the final latent: what paper-fast's 100 AdamW iterations reach.
     Fast,
-    /// `BALANCED_PASSES` L-BFGS passes on the final latent.
+    /// 40 L-BFGS passes: accurate-level precision (under 1 cm) on targets near what the text gives.
     Balanced,
-    /// `MEDIUM_PASSES` L-BFGS passes on the final latent.
+    /// 80 L-BFGS passes: what paper-medium's 600 AdamW iterations reach.
     Medium,
-    /// At most `ACCURATE_PASSES` L-BFGS passes on the final latent, until every target is
-    /// within `ACCURATE_HANDOVER_M`; then at most `ACCURATE_POLISH_ITERS` of the feature polish.
+    /// Up to 250 L-BFGS passes until every target is within 3 cm, then a decoder-free polish of
+    /// the features: every target within 1 mm, also on requests far from the text (a 1.5 m
+    /// circle, a hand above the head, a sharp turn, a zigzag).
     Accurate,
-    /// The paper's fast: no per-step optimisation, 100 AdamW iterations on the final latent.
+    /// The paper's fast: 100 AdamW iterations on the final latent.
     PaperFast,
-    /// The paper's medium: no per-step optimisation, 600 on the final latent.
+    /// The paper's medium: 600 AdamW iterations on the final latent.
     PaperMedium,
-    /// The paper's accurate: 100 iterations after each unmasking step, 600 on the final latent.
+    /// The paper's accurate: 100 iterations after each unmasking step, then 600 on the final latent.
     PaperAccurate,
+    /// No Logits Optimization (the regularizer alone, or the base).
+    #[default]
+    Off,
 }
 
 /// The fewest passes at which the validation split reached `paper-fast`'s Avg. and Traj. Err.
@@ -75,18 +70,19 @@ pub const BALANCED_PASSES: usize = 40;
 pub const MEDIUM_PASSES: usize = 80;
 /// The most final-latent passes of `accurate`: within 17 s at the paper's sizes on 2 cores
 /// (issue 18's bar). The latent alone left a 90° turn and a sharp zigzag beyond 1 cm at this
-/// budget; with the polish every far request of RESULTS.md meets 1 mm.
+/// budget; with the polish every far request of docs/results/control.md meets 1 mm.
 pub const ACCURATE_PASSES: usize = 250;
 /// The feature polish's budget in `accurate`: what the latent leaves closes in a few dozen
 /// iterations, each about a hundredth of a decoder pass.
 pub const ACCURATE_POLISH_ITERS: usize = 200;
 /// Where `accurate`'s final latent hands over to the polish (metres): chosen on the validation
-/// split over 1 and 3 cm (RESULTS.md, "A decoder-free polish"): the same precision, FID and
+/// split over 1 and 3 cm (docs/results/control.md, "A decoder-free polish"): the same precision, FID and
 /// skating, a third of the passes at 3 cm.
 pub const ACCURATE_HANDOVER_M: f64 = 0.03;
 
 impl Preset {
-    pub const ALL: [Preset; 7] =
+    /// Every preset that optimises (all but `Off`).
+    pub const OPTIMIZING: [Preset; 7] =
         [Preset::Fast, Preset::Balanced, Preset::Medium, Preset::Accurate, Preset::PaperFast, Preset::PaperMedium, Preset::PaperAccurate];
 
     pub fn name(self) -> &'static str {
@@ -98,11 +94,12 @@ impl Preset {
             Preset::PaperFast => "paper-fast",
             Preset::PaperMedium => "paper-medium",
             Preset::PaperAccurate => "paper-accurate",
+            Preset::Off => "off",
         }
     }
 
     pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|p| p.name() == name)
+        Self::OPTIMIZING.into_iter().chain([Preset::Off]).find(|p| p.name() == name)
     }
 
     /// `(iterations after each unmasking step, iterations on the final latent)`.
@@ -115,6 +112,7 @@ impl Preset {
             Preset::PaperFast => (0, 100),
             Preset::PaperMedium => (0, 600),
             Preset::PaperAccurate => (100, 600),
+            Preset::Off => (0, 0),
         }
     }
 
@@ -130,7 +128,7 @@ impl Preset {
     /// L-BFGS for the final latent, or `None` for the paper's AdamW.
     pub fn lbfgs(self) -> Option<LbfgsSettings> {
         match self {
-            Preset::PaperFast | Preset::PaperMedium | Preset::PaperAccurate => None,
+            Preset::PaperFast | Preset::PaperMedium | Preset::PaperAccurate | Preset::Off => None,
             _ => Some(LbfgsSettings::default()),
         }
     }
@@ -138,6 +136,9 @@ impl Preset {
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct OptimizationConfig {
+    /// The preset these settings started from (the fields below may depart from it).
+    #[serde(default)]
+    pub preset: Preset,
     /// Iterations on the logits after each unmasking step (reference `each_iter`).
     pub step_iters: usize,
     /// Iterations on the final continuous latent (reference `last_iter`).
@@ -159,7 +160,7 @@ pub struct OptimizationConfig {
     /// With a polish, the final latent stops once every target is within this distance
     /// (metres) and the polish takes the rest down to `tolerance`: the latent's slow tail is
     /// what costs the passes, and a polish that moves the joints a centimetre or two leaves the
-    /// motion as natural as the latent's (RESULTS.md, "A decoder-free polish"). `None`: the
+    /// motion as natural as the latent's (docs/results/control.md, "A decoder-free polish"). `None`: the
     /// latent runs to `tolerance` itself.
     #[serde(default)]
     pub handover: Option<f64>,
@@ -169,6 +170,7 @@ impl OptimizationConfig {
     /// No optimisation at all (the regularizer or the base alone).
     pub fn off() -> Self {
         Self {
+            preset: Preset::Off,
             step_iters: 0,
             final_iters: 0,
             adam: AdamSettings::default(),
@@ -183,7 +185,7 @@ impl OptimizationConfig {
     pub fn preset(preset: Preset) -> Self {
         let (step_iters, final_iters) = preset.schedule();
         let handover = (preset.polish_iters() > 0).then_some(ACCURATE_HANDOVER_M);
-        Self { step_iters, final_iters, lbfgs: preset.lbfgs(), polish_iters: preset.polish_iters(), handover, ..Self::off() }
+        Self { preset, step_iters, final_iters, lbfgs: preset.lbfgs(), polish_iters: preset.polish_iters(), handover, ..Self::off() }
     }
 
     /// The settings of the final-latent stage: stopping at the handover distance when a polish
@@ -198,21 +200,17 @@ impl OptimizationConfig {
     pub fn is_off(&self) -> bool {
         self.step_iters == 0 && self.final_iters == 0 && self.polish_iters == 0
     }
+
+    /// The most optimisation iterations one batch runs with `steps` unmasking steps (for a
+    /// progress bar).
+    pub fn planned_iterations(&self, steps: usize) -> u64 {
+        (self.step_iters * steps + self.final_iters + self.polish_iters) as u64
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn the_rate_falls_geometrically_from_lr_to_lr_final() {
-        let constant = AdamSettings::default();
-        assert_eq!((constant.lr_at(0, 100), constant.lr_at(99, 100)), (0.06, 0.06));
-        let falling = AdamSettings { lr: 0.3, lr_final: Some(0.03), ..AdamSettings::default() };
-        assert!((falling.lr_at(0, 11) - 0.3).abs() < 1e-12 && (falling.lr_at(10, 11) - 0.03).abs() < 1e-12);
-        assert!((falling.lr_at(5, 11) - (0.3f64 * 0.03).sqrt()).abs() < 1e-12, "halfway: the geometric mean");
-        assert_eq!(falling.lr_at(0, 1), 0.3, "a one-iteration stage keeps lr");
-    }
 
     #[test]
     fn the_latent_hands_over_to_the_polish_only_when_one_follows() {
@@ -232,9 +230,11 @@ mod tests {
 
     #[test]
     fn every_preset_has_a_name_and_the_paper_schedules_stay() {
-        for p in Preset::ALL {
+        for p in Preset::OPTIMIZING.into_iter().chain([Preset::Off]) {
             assert_eq!(Preset::from_name(p.name()), Some(p));
         }
+        assert_eq!(OptimizationConfig::preset(Preset::Off), OptimizationConfig::off());
+        assert!(OptimizationConfig::preset(Preset::Off).is_off());
         assert_eq!(Preset::PaperFast.schedule(), (0, 100));
         assert_eq!(Preset::PaperMedium.schedule(), (0, 600));
         assert_eq!(Preset::PaperAccurate.schedule(), (100, 600));

@@ -4,7 +4,7 @@
 //! Why: the final stage is deterministic (no Gumbel noise, §6.3), and AdamW moves each latent
 //! coordinate by about its rate per update, so a target far from where the text put the joint
 //! costs hundreds of passes, and a fixed rate leaves centimetres of jitter at the end
-//! (RESULTS.md, "Fewer decoder passes"). A quasi-Newton step takes the curvature of the last
+//! (docs/results/control.md, "Fewer decoder passes"). A quasi-Newton step takes the curvature of the last
 //! few updates into account and its backtracking line search shrinks the step as it nears the
 //! goal.
 //!
@@ -22,11 +22,11 @@ use burn::tensor::TensorData;
 use serde::{Deserialize, Serialize};
 
 use crate::objective::{host, Objective, TermValues};
-use crate::optimize::{met, ErrorTrace, Evaluated, Progress, StageReport};
+use crate::stage::{met, ErrorTrace, Evaluated, Progress, StageReport};
 use crate::OptimizationConfig;
 
 /// Limited-memory BFGS with a backtracking (Armijo) line search. The defaults were chosen on
-/// the validation split (RESULTS.md, "L-BFGS on the final latent"): a first step of 0.2 was the
+/// the validation split (docs/results/control.md, "L-BFGS on the final latent"): a first step of 0.2 was the
 /// best of 0.02 / 0.06 / 0.2 up to 20 passes and within 0.02 cm of the best after; 20 pairs
 /// beat 5 and 10 from 20 passes on.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

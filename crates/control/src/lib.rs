@@ -26,9 +26,11 @@ mod lbfgs;
 mod objective;
 mod optimize;
 mod polish;
+mod stage;
 
 pub use config::{AdamSettings, OptimizationConfig, Preset, ACCURATE_HANDOVER_M};
 pub use lbfgs::LbfgsSettings;
 pub use objective::{Objective, Sphere, TermValues, Weights};
-pub use optimize::{optimize_latent, ErrorTrace, LogitsOptimization, Progress, StageReport};
+pub use optimize::{optimize_latent, LogitsOptimization};
 pub use polish::{polish_features, OWN_FRAME_SHARE, POSITION_CHANNELS, SMOOTHING_FRAMES};
+pub use stage::{ErrorTrace, Progress, StageReport};

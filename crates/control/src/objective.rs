@@ -4,7 +4,7 @@
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use maskcontrol_motion::skeleton::{HUMANML3D_BONE_LENGTHS, LEFT_FOOT_JOINTS, NUM_JOINTS, PARENTS, RIGHT_FOOT_JOINTS};
-use maskcontrol_regularizer::ControlTargets;
+use maskcontrol_motion::ControlTargets;
 use serde::{Deserialize, Serialize};
 
 /// A tensor's values on the host.

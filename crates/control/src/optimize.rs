@@ -8,66 +8,14 @@ use burn::prelude::*;
 use maskcontrol_mmm::generate::{padding_mask, StepHook, StepState};
 use maskcontrol_mmm::SampleRngs;
 use maskcontrol_rvq::DifferentiableExpectation;
-use serde::Serialize;
 
 use crate::lbfgs::minimize_lbfgs;
-use crate::objective::{host, Objective, TermValues};
+use crate::objective::{host, Objective};
+use crate::stage::{met, ErrorTrace, Evaluated, Progress, StageReport};
 use crate::{AdamSettings, OptimizationConfig};
-
-/// Told how many iterations just ran (over the batch), for a progress bar.
-pub type Progress<'a> = &'a mut dyn FnMut(u64);
-
-/// What one optimisation stage did.
-#[derive(Clone, Debug, Default, Serialize)]
-pub struct StageReport {
-    /// Iterations each sample ran before it met the tolerance (or ran out).
-    pub iterations: Vec<usize>,
-    /// Each sample's terms after the stage.
-    pub terms: Vec<TermValues>,
-    /// Wall time of the stage for the whole batch.
-    pub seconds: f64,
-    /// Each sample's target errors after 0, 1, 2, ... updates, up to where the batch stopped.
-    #[serde(skip)]
-    pub traces: Vec<ErrorTrace>,
-}
-
-/// One sample's target errors along an optimisation: entry `i` is after `i` updates; a sample
-/// that met the tolerance keeps its values from then on.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct ErrorTrace {
-    pub mean_m: Vec<f32>,
-    pub worst_m: Vec<f32>,
-}
-
-impl ErrorTrace {
-    pub(crate) fn push(&mut self, terms: &TermValues) {
-        self.mean_m.push(terms.mean_target_m as f32);
-        self.worst_m.push(terms.worst_target_m as f32);
-    }
-
-    /// `(mean, worst)` after `updates` updates: the last recorded values when the trace
-    /// stopped earlier (every later update was skipped).
-    pub fn at(&self, updates: usize) -> Option<(f32, f32)> {
-        let i = updates.min(self.mean_m.len().checked_sub(1)?);
-        Some((self.mean_m[i], self.worst_m[i]))
-    }
-}
 
 fn adamw(s: &AdamSettings) -> burn::optim::AdamW {
     AdamWConfig::new().with_beta_1(s.beta1).with_beta_2(s.beta2).with_epsilon(s.epsilon).with_weight_decay(s.weight_decay).build()
-}
-
-/// Whether a sample has met its goals: every target within `tolerance` and no penalty left.
-pub(crate) fn met(terms: &TermValues, tolerance: Option<f64>) -> bool {
-    tolerance.is_some_and(|tol| terms.worst_target_m <= tol && terms.obstacles <= 1e-7 && terms.floor <= 1e-7)
-}
-
-/// What one decoder pass gives the optimisers: each sample's loss and terms, and the gradient
-/// of the summed loss with respect to the optimised tensor (inner device).
-pub(crate) struct Evaluated<const D: usize> {
-    pub losses: Vec<f32>,
-    pub terms: Vec<TermValues>,
-    pub gradient: Tensor<D>,
 }
 
 /// The objective at the latent `x` and its gradient. Summed, not averaged, over the batch: each
@@ -115,7 +63,7 @@ fn minimize<const D: usize>(
             progress((iterations - it) as u64);
             break;
         }
-        let (next, s) = optimizer.step(config.adam.lr_at(it, iterations), x.clone(), evaluated.gradient, state);
+        let (next, s) = optimizer.step(config.adam.lr, x.clone(), evaluated.gradient, state);
         state = s;
         let frozen = Tensor::<1, Bool>::from_data(burn::tensor::TensorData::new(done.clone(), [b]), &device);
         let mut shape = [1usize; D];
@@ -211,8 +159,8 @@ mod tests {
     use crate::{Preset, Sphere, Weights};
     use burn::tensor::{Distribution, TensorData};
     use maskcontrol_mmm::generate::NoHook;
+    use maskcontrol_motion::ControlTargets;
     use maskcontrol_motion::{Normalizer, FEATURE_DIM};
-    use maskcontrol_regularizer::ControlTargets;
     use maskcontrol_rvq::RvqVaeConfig;
 
     /// A tiny untrained tokenizer whose decoded pelvis stands near 0.9 m; `std` scales how

@@ -4,7 +4,7 @@
 //! Why: the decoder is a smooth map from 49 latent positions to 196 frames, and a request no
 //! training motion performs (a 90° turn, a zigzag with a corner every 12 frames) leaves a tail
 //! that the latent optimisation closes slowly: a few targets at 1-7 cm after 250 decoder passes
-//! (RESULTS.md, "The far requests at HEAD"). The joints are a cheap differentiable function of
+//! (docs/results/control.md, "The far requests at HEAD"). The joints are a cheap differentiable function of
 //! the features' root and joint-position channels (`recover_from_ric`), so the residual can be
 //! removed there, at about a hundredth of a decoder pass per iteration.
 //!
@@ -24,7 +24,7 @@
 //! frame instead of on the targets). By the same L-BFGS, from no correction; a sample stops as
 //! soon as it meets the tolerance, so a motion that already meets its targets is returned
 //! unchanged. (A term keeping the decoded feet's steps where the decoded contacts say planted
-//! was tried: no less skating, slower convergence; RESULTS.md.)
+//! was tried: no less skating, slower convergence; docs/results/control.md.)
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
@@ -33,7 +33,7 @@ use maskcontrol_motion::{FEATURE_DIM, NUM_JOINTS};
 
 use crate::lbfgs::minimize_lbfgs;
 use crate::objective::{bone_lengths, host, Objective};
-use crate::optimize::{Evaluated, Progress, StageReport};
+use crate::stage::{Evaluated, Progress, StageReport};
 use crate::{LbfgsSettings, OptimizationConfig, Weights};
 
 /// The features `recover_from_ric` reads: root rotation velocity, root linear velocity (x, z),
@@ -172,7 +172,7 @@ pub fn polish_features(raw: Tensor<3>, objective: &Objective, config: &Optimizat
 mod tests {
     use super::*;
     use crate::Preset;
-    use maskcontrol_regularizer::ControlTargets;
+    use maskcontrol_motion::ControlTargets;
 
     /// A motion turning on the spot at `turn` (radians per frame, the feature's half angle):
     /// the pelvis at 0.9 m, the other joints 0.5 m above it.

@@ -19,14 +19,18 @@ use crate::nn::Injections;
 use crate::noise::{argmax, categorical, softmax, top_k, SampleRngs};
 use crate::{MaskTransformer, ResidualTransformer};
 
+/// How the unmasking loop turns logits into tokens. With the `clap` feature it is also the
+/// command line's `--sampling` value (the doc comments are its help).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum Sampling {
-    /// MaskControl: soft embeddings of Gumbel-softmax probabilities; decode from logits; the
-    /// residual layers take the argmax.
+    /// MaskControl's sampler: Gumbel-softmax soft embeddings, decode from the logits, argmax
+    /// residual layers.
+    #[cfg_attr(feature = "clap", value(name = "soft"))]
     SoftEmbedding,
-    /// MoMask: ids drawn from the top-k filtered softmax at the temperature, fed back as hard
-    /// embeddings; decode from ids; the residual layers are sampled from their top-k too.
+    /// MoMask's: ids drawn from the top-k softmax at the temperature, decode from ids, residual
+    /// layers drawn from their top-k.
     Ids,
 }
 
@@ -66,6 +70,14 @@ impl GenerationConfig {
     /// MoMask's sampler with its defaults (top-k 0.9, temperature 1, no Gumbel noise).
     pub fn momask() -> Self {
         Self { topk_ratio: Some(0.9), gumbel: false, sampling: Sampling::Ids, ..Self::default() }
+    }
+
+    /// The defaults of `sampling`'s sampler.
+    pub fn of(sampling: Sampling) -> Self {
+        match sampling {
+            Sampling::SoftEmbedding => Self::default(),
+            Sampling::Ids => Self::momask(),
+        }
     }
 }
 

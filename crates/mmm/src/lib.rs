@@ -25,7 +25,7 @@ pub mod noise;
 pub mod residual;
 pub mod transformer;
 
-pub use config::{MaskTransformerConfig, ResidualTransformerConfig};
+pub use config::{MaskTransformerConfig, ResidualTransformerConfig, TransformerSizes};
 pub use nn::Injections;
 pub use noise::SampleRngs;
 pub use residual::ResidualTransformer;

@@ -6,7 +6,7 @@ use burn::nn::Linear;
 use burn::prelude::*;
 use burn::tensor::Distribution;
 
-use crate::nn::{guided, linear, with_prefix, Injections, Trunk, TrunkSizes};
+use crate::nn::{guided, linear, with_prefix, Injections, Trunk};
 use crate::ResidualTransformerConfig;
 
 #[derive(Module, Debug)]
@@ -29,17 +29,8 @@ impl ResidualTransformerConfig {
         assert!(self.num_quantizers >= 3, "the residual transformer needs at least 3 quantizer layers");
         let table =
             |n: usize| Param::from_tensor(Tensor::random([n, self.num_codes + 1, self.code_dim], Distribution::Normal(0.0, 0.02), device));
-        let sizes = TrunkSizes {
-            code_dim: self.code_dim,
-            latent_dim: self.latent_dim,
-            text_dim: self.text_dim,
-            ff_size: self.ff_size,
-            num_heads: self.num_heads,
-            num_layers: self.num_layers,
-            dropout: self.dropout,
-            // The head's output is matched against the layer's classifier table (code_dim wide).
-            head_out: self.code_dim,
-        };
+        // The head's output is matched against the layer's classifier table (code_dim wide).
+        let sizes = self.sizes.trunk(self.code_dim);
         ResidualTransformer {
             token_embed_first: table(1),
             shared: table(self.num_quantizers - 2),

@@ -18,16 +18,7 @@ pub struct MaskTransformer {
 impl MaskTransformerConfig {
     /// The trunk's sizes (the regularizer copies its layers).
     pub fn trunk_sizes(&self) -> TrunkSizes {
-        TrunkSizes {
-            code_dim: self.code_dim,
-            latent_dim: self.latent_dim,
-            text_dim: self.text_dim,
-            ff_size: self.ff_size,
-            num_heads: self.num_heads,
-            num_layers: self.num_layers,
-            dropout: self.dropout,
-            head_out: self.num_codes,
-        }
+        self.sizes.trunk(self.num_codes)
     }
 
     pub fn init(&self, device: &Device) -> MaskTransformer {
@@ -130,7 +121,8 @@ mod tests {
     #[test]
     fn shapes_and_padding_independence() {
         let device = Device::flex();
-        let config = MaskTransformerConfig::tiny().with_dropout(0.0);
+        let mut config = MaskTransformerConfig::tiny();
+        config.dropout = 0.0;
         let model = config.init(&device);
         let ids = Tensor::<2, Int>::from_ints([[1, 2, 3, 33], [4, 5, 6, 7]], &device);
         let pad = Tensor::<2, Int>::from_ints([[0, 0, 0, 1], [0, 0, 0, 0]], &device).bool();
@@ -153,7 +145,8 @@ mod tests {
     #[test]
     fn injections_add_where_they_should() {
         let device = Device::flex();
-        let config = MaskTransformerConfig::tiny().with_dropout(0.0);
+        let mut config = MaskTransformerConfig::tiny();
+        config.dropout = 0.0;
         let model = config.init(&device);
         let ids = Tensor::<2, Int>::from_ints([[1, 2, 3, 4]], &device);
         let pad = Tensor::<2, Int>::from_ints([[0, 0, 0, 1]], &device).bool();

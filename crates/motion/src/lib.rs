@@ -6,6 +6,7 @@
 //! - [`process`]: joint positions -> features, as HumanML3D's processing script computes them;
 //! - [`retarget`]: uniform skeleton, canonical placement, mirroring, resampling;
 //! - [`rig`]: joint rotations solved from positions (for BVH export);
+//! - [`targets`]: joint targets and which of them are controlled, as tensors;
 //! - [`tensor`]: the same maths as batched, differentiable Burn tensor ops.
 //!
 //! This crate does no file or terminal I/O; see `maskcontrol-data` for that.
@@ -16,11 +17,13 @@ pub mod quat;
 pub mod retarget;
 pub mod rig;
 pub mod skeleton;
+pub mod targets;
 pub mod tensor;
 
 pub use features::{recover_from_ric, FeatureMoments, Features, Joints, Normalizer, Pose, FEATURE_DIM, MOMASK_FEAT_BIAS};
 pub use process::{joints_to_features, Facing, ProcessOptions};
 pub use skeleton::{joint_index, JOINT_NAMES, NUM_JOINTS};
+pub use targets::ControlTargets;
 
 /// What can be wrong with a motion handed to this crate.
 #[derive(Debug, thiserror::Error, PartialEq)]

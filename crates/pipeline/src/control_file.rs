@@ -391,7 +391,7 @@ mod tests {
         ControlInput::from_json(text, "c.json").unwrap_err().to_string()
     }
 
-    /// The README and RESULTS.md run these: each must stay a valid control file with a text.
+    /// The README and docs/results run these: each must stay a valid control file with a text.
     #[test]
     fn every_example_control_file_reads() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/control");

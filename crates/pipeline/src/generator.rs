@@ -10,22 +10,21 @@ use std::time::Instant;
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
-use maskcontrol_control::{
-    optimize_latent, polish_features, ErrorTrace, LogitsOptimization, Objective, OptimizationConfig, StageReport, TermValues,
-};
+use maskcontrol_control::{optimize_latent, polish_features, ErrorTrace, LogitsOptimization, Objective, OptimizationConfig, StageReport};
 use maskcontrol_mmm::generate::{
     generate_residual, padding_mask, unmask, BaseOutput, GenerationConfig, MaskedModel, NoHook, Sampling, StepHook,
 };
 use maskcontrol_mmm::{MaskTransformer, ResidualTransformer, SampleRngs};
 use maskcontrol_motion::tensor::recover_from_ric;
-use maskcontrol_motion::{Features, FEATURE_DIM, NUM_JOINTS};
-use maskcontrol_regularizer::{ControlBranch, ControlTargets, LogitsRegularizer, Regularized};
+use maskcontrol_motion::ControlTargets;
+use maskcontrol_motion::{recover_from_ric as recover_from_ric_host, Features, Joints, FEATURE_DIM, NUM_JOINTS};
+use maskcontrol_regularizer::{ControlBranch, LogitsRegularizer, Regularized};
 use maskcontrol_rvq::{DifferentiableExpectation, RvqVae};
-use serde::Serialize;
 
 use crate::control_file::ControlInput;
 use crate::lengths::LengthRule;
 use crate::model_dir::{Component, ModelDir};
+use crate::report::{ControlReport, Iterations, Run, Seconds};
 use crate::tensors::floats;
 use crate::text::TextEncoder;
 use crate::{PipelineError, Result};
@@ -40,47 +39,15 @@ pub struct Request {
     pub seed: u64,
 }
 
-/// A motion generated under control, and what its control did.
+/// A motion generated under control: its features (HumanML3D's canonical frame), its joints
+/// in the control input's frame, and what its control did.
 #[derive(Clone, Debug)]
-pub struct Controlled {
+pub struct ControlledMotion {
     pub features: Features,
+    pub joints: Joints,
     pub report: ControlReport,
-}
-
-#[derive(Clone, Debug, Serialize)]
-pub struct ControlReport {
-    /// Whether the Logits Regularizer steered the unmasking.
-    pub regularized: bool,
-    /// Logits-optimisation iterations after each unmasking step (empty when off).
-    pub step_iterations: Vec<usize>,
-    /// Iterations on the final latent.
-    pub final_iterations: usize,
-    /// Iterations of the feature polish after it (0 when off, or when the latent met every
-    /// target: the polish's first evaluation alone counts 1).
-    pub polish_iterations: usize,
-    /// The objective's terms on the returned motion.
-    pub terms: TermValues,
-    pub seconds: Seconds,
     /// The target errors along the final optimisation (empty when it is off).
-    #[serde(skip)]
     pub final_trace: ErrorTrace,
-}
-
-/// Wall time per stage: the batch's time divided by its size (its requests run together).
-#[derive(Clone, Debug, Serialize)]
-pub struct Seconds {
-    /// Text encoding, unmasking (with the regularizer) and the residual layers.
-    pub generation: f64,
-    pub step_optimization: f64,
-    pub final_optimization: f64,
-    /// The decoder-free polish of the decoded features.
-    pub polish: f64,
-}
-
-impl Seconds {
-    pub fn total(&self) -> f64 {
-        self.generation + self.step_optimization + self.final_optimization + self.polish
-    }
 }
 
 /// Requests per forward pass: they do not influence each other, this only bounds memory.
@@ -175,9 +142,10 @@ impl Generator {
 
     /// One motion per request, steered towards its control input: by the Logits Regularizer
     /// when `regularize` and the folder has one (else the plain base follows the text alone),
-    /// then by Logits Optimization as `optimization` says (per-step logits, final latent).
-    /// Targets are in the canonical start frame (see [`ControlInput::start_offset`]; the caller
-    /// shifts them and the result). `progress` hears of every optimisation iteration.
+    /// then by Logits Optimization as `optimization` says (per-step logits, final latent,
+    /// polish). Targets are in the control input's frame: a frame-0 pelvis target moves the
+    /// canonical start there ([`ControlInput::start_offset`]), and the joints come back in that
+    /// frame. `progress` hears of every optimisation iteration.
     pub fn generate_controlled(
         &self,
         requests: &[Request],
@@ -186,20 +154,22 @@ impl Generator {
         regularize: bool,
         optimization: &OptimizationConfig,
         progress: &mut dyn FnMut(u64),
-    ) -> Result<Vec<Controlled>> {
+    ) -> Result<Vec<ControlledMotion>> {
         assert_eq!(requests.len(), controls.len(), "one control input per request");
         for (r, c) in requests.iter().zip(controls) {
             c.check_length(r.frames, &format!("the control of \"{}\"", r.text))?;
         }
+        let offsets: Vec<[f32; 3]> = controls.iter().map(ControlInput::start_offset).collect();
+        let canonical: Vec<ControlInput> = controls.iter().zip(&offsets).map(|(c, o)| c.shifted(*o)).collect();
         self.check_requests(requests)?;
         let frames = self.lengths.canvas_tokens() * self.lengths.multiple;
         let mut out = Vec::with_capacity(requests.len());
-        for (chunk, controls) in requests.chunks(CHUNK).zip(controls.chunks(CHUNK)) {
+        for (first, (chunk, shifted)) in (0..).step_by(CHUNK).zip(requests.chunks(CHUNK).zip(canonical.chunks(CHUNK))) {
             let objective = Objective {
-                targets: self.targets(controls, frames),
-                obstacles: controls.iter().map(|c| c.obstacles.clone()).collect(),
-                floor: controls.iter().map(|c| c.floor).collect(),
-                weights: controls.iter().map(|c| c.weights).collect(),
+                targets: self.targets(shifted, frames),
+                obstacles: shifted.iter().map(|c| c.obstacles.clone()).collect(),
+                floor: shifted.iter().map(|c| c.floor).collect(),
+                weights: shifted.iter().map(|c| c.weights).collect(),
                 lengths: chunk.iter().map(|r| r.frames).collect(),
             };
             let regularizer = self.regularizer.as_ref().filter(|_| regularize);
@@ -234,30 +204,35 @@ impl Generator {
             let features = self.crop(floats(raw)?, chunk)?;
             let share = 1.0 / chunk.len() as f64;
             for (k, features) in features.into_iter().enumerate() {
-                out.push(Controlled {
-                    features,
-                    report: ControlReport {
-                        regularized: regularizer.is_some(),
-                        step_iterations: steps.iter().map(|r| r.iterations[k]).collect(),
-                        final_iterations: last.iterations.get(k).copied().unwrap_or(0),
-                        final_trace: last.traces.get(k).cloned().unwrap_or_default(),
-                        polish_iterations: polish.iterations.get(k).copied().unwrap_or(0),
-                        terms: terms[k].clone(),
-                        seconds: Seconds {
-                            generation: generation_seconds * share,
-                            step_optimization: step_seconds * share,
-                            final_optimization: last.seconds * share,
-                            polish: polish.seconds * share,
-                        },
+                let step_iterations: Vec<usize> = steps.iter().map(|r| r.iterations[k]).collect();
+                let final_latent = last.iterations.get(k).copied().unwrap_or(0);
+                let run = Run {
+                    regularized: regularizer.is_some(),
+                    terms: terms[k].clone(),
+                    iterations: Iterations {
+                        total: step_iterations.iter().sum::<usize>() + final_latent,
+                        per_step: step_iterations,
+                        final_latent,
+                        polish: polish.iterations.get(k).copied().unwrap_or(0),
                     },
-                });
+                    seconds: Seconds {
+                        generation: generation_seconds * share,
+                        step_optimization: step_seconds * share,
+                        final_optimization: last.seconds * share,
+                        polish: polish.seconds * share,
+                        total: (generation_seconds + step_seconds + last.seconds + polish.seconds) * share,
+                    },
+                };
+                let joints = in_frame_of(recover_from_ric_host(&features), offsets[first + k]);
+                let report = ControlReport::new(&chunk[k], &controls[first + k], &joints, optimization, run);
+                out.push(ControlledMotion { features, joints, report, final_trace: last.traces.get(k).cloned().unwrap_or_default() });
             }
         }
         Ok(out)
     }
 
     /// Control targets `[b, frames, 22, 3]` on the canvas.
-    pub(crate) fn targets(&self, controls: &[ControlInput], frames: usize) -> ControlTargets {
+    pub fn targets(&self, controls: &[ControlInput], frames: usize) -> ControlTargets {
         let (mut positions, mut mask) = (Vec::new(), Vec::new());
         for c in controls {
             let (p, m) = c.dense(frames);
@@ -392,4 +367,12 @@ impl Generator {
             }
         }
     }
+}
+
+/// `joints` moved by `offset`: from the canonical start frame back into a control input's.
+fn in_frame_of(mut joints: Joints, offset: [f32; 3]) -> Joints {
+    for p in joints.frames.iter_mut().flat_map(|pose| pose.iter_mut()) {
+        p.iter_mut().zip(offset).for_each(|(v, o)| *v += f64::from(o));
+    }
+    joints
 }

@@ -6,39 +6,33 @@
 //! - [`weights`]: safetensors save/load with shape checks, atomic writes;
 //! - [`text`]: the frozen sentence encoder (all-MiniLM-L6-v2 or CLIP's text transformer) from a
 //!   Hugging Face folder;
-//! - [`bench`]: timings of generation and its parts at a model size, with random weights;
-//! - [`control_eval`]: control error against real motions' joints, with and without the
-//!   Logits Regularizer;
 //! - [`control_file`]: control inputs (a versioned JSON file or a dense `.npy`), with errors
 //!   that name the file and the problem;
 //! - [`generator`]: text -> base tokens -> residual tokens -> latent -> joints, on a fixed
 //!   canvas with one seeded random stream per request;
 //! - [`reconstruct`]: motion -> tokens -> motion;
+//! - [`report`]: what a controlled generation did (`report.json`);
 //! - [`lengths`]: the one rule for legal motion lengths;
-//! - [`home`]: where the default model and encoder are, wherever the program runs;
-//! - [`text_checks`]: physical checks that generated motion follows its text;
-//! - [`text_motion_eval`]: FID, R-precision, matching score and diversity with the folder's
-//!   evaluator network.
+//! - [`home`]: where the default model and encoder are, wherever the program runs.
 //!
-//! The training crate builds on this one, never the reverse.
+//! The training crate and the evaluation harness (`eval/harness`) build on this one, never the
+//! reverse.
 
-pub mod bench;
-pub mod control_eval;
 pub mod control_file;
 pub mod generator;
 pub mod home;
 pub mod lengths;
 pub mod model_dir;
 pub mod reconstruct;
+pub mod report;
 pub mod tensors;
 pub mod text;
-pub mod text_checks;
-pub mod text_motion_eval;
 pub mod weights;
 
-pub use generator::{ControlReport, Controlled, Generator, Parts, Request, Seconds};
+pub use generator::{ControlledMotion, Generator, Parts, Request};
 pub use lengths::LengthRule;
 pub use model_dir::{Component, ModelDir};
+pub use report::ControlReport;
 
 /// A problem loading a model or running it, always naming the file or input concerned.
 #[derive(Debug, thiserror::Error)]

@@ -30,7 +30,7 @@ pub struct LogitsRegularizerConfig {
     /// the null text that guidance's unconditional pass uses, while the frozen base still reads
     /// the caption: on a small dataset a (caption, path) pair nearly names its training clip,
     /// and a copy that reads the caption learns to recall clips instead of following paths
-    /// (RESULTS.md, "The regularizer recalls its training clips").
+    /// (docs/results/regularizer.md, "The regularizer recalls its training clips").
     #[config(default = true)]
     pub branch_text: bool,
 }

@@ -30,4 +30,4 @@ pub use branch::ControlBranch;
 pub use config::LogitsRegularizerConfig;
 pub use masks::ControlMode;
 pub use model::{LogitsRegularizer, Regularized};
-pub use signal::{control_signal, ControlTargets, CONTROL_JOINTS};
+pub use signal::{control_signal, CONTROL_JOINTS};

@@ -6,7 +6,9 @@ use maskcontrol_mmm::nn::guided;
 use maskcontrol_mmm::MaskTransformer;
 use maskcontrol_rvq::DifferentiableExpectation;
 
-use crate::signal::{control_signal, current_from_logits, ControlTargets};
+use maskcontrol_motion::ControlTargets;
+
+use crate::signal::{control_signal, current_from_logits};
 use crate::ControlBranch;
 
 /// The base masked transformer and its trained control branch.
@@ -79,6 +81,7 @@ mod tests {
     use maskcontrol_mmm::generate::{padding_mask, unmask, GenerationConfig, NoHook};
     use maskcontrol_mmm::masking::cross_entropy;
     use maskcontrol_mmm::SampleRngs;
+    use maskcontrol_mmm::TransformerSizes;
     use maskcontrol_motion::{Normalizer, FEATURE_DIM};
     use maskcontrol_rvq::RvqVaeConfig;
 
@@ -93,7 +96,7 @@ mod tests {
     /// Tiny config whose base matches the tiny tokenizer's codes.
     fn config() -> LogitsRegularizerConfig {
         let mut c = LogitsRegularizerConfig::tiny();
-        c.base = c.base.with_num_codes(RvqVaeConfig::tiny().num_codes).with_code_dim(16).with_dropout(0.0);
+        c.base.sizes = TransformerSizes { num_codes: RvqVaeConfig::tiny().num_codes, code_dim: 16, dropout: 0.0, ..c.base.sizes };
         c
     }
 

@@ -1,5 +1,5 @@
 //! Does generated motion follow the text? Physical checks of prompts that no training caption
-//! contains, with pass marks from real clips of the same label (`maskcontrol_eval::physical`:
+//! contains, with pass marks from real clips of the same label (`maskcontrol_metrics::physical`:
 //! half the median real travel, wrist activity or lift), the same checks on the real clips of a
 //! split to show they are fair, and two negative controls that must score clearly lower: the
 //! prompts shuffled across kinds, and generation without the text (guidance scale 0).
@@ -8,13 +8,12 @@ use std::collections::{BTreeMap, HashSet};
 
 use maskcontrol_data::bandai::parse_bandai_name;
 use maskcontrol_data::humanml3d::{Dataset, Split, FPS};
-use maskcontrol_eval::physical::{expectation_of_label, median, pelvis_speed, Expectation, Measures, Side, Thresholds};
+use maskcontrol_metrics::physical::{expectation_of_label, median, pelvis_speed, Expectation, Measures, Side, Thresholds};
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::{recover_from_ric, Joints};
 use serde::Serialize;
 
-use crate::generator::{Generator, Request};
-use crate::{PipelineError, Result};
+use maskcontrol_pipeline::{Generator, PipelineError, Request, Result};
 
 /// The kinds checked, in the order the shuffled control rotates their prompts.
 pub const KINDS: [Expectation; 5] = [

@@ -13,6 +13,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+/// The reference's evaluation seed: diversity's random pairs and the fixed shuffle that mixes
+/// labels within each batch of 32.
+pub const EVALUATION_SEED: u64 = 10107;
+
 /// The batch size of R-precision and the matching score in the literature.
 pub const BATCH: usize = 32;
 /// The number of random pairs diversity averages over (100 when there are at most 300 motions).

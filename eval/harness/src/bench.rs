@@ -14,10 +14,9 @@ use maskcontrol_regularizer::{ControlBranch, LogitsRegularizerConfig, CONTROL_JO
 use maskcontrol_rvq::RvqVaeConfig;
 use serde::Serialize;
 
-use crate::control_file::{ControlInput, Target};
-use crate::generator::{Generator, Parts, Request};
-use crate::text::TextEncoder;
-use crate::Result;
+use maskcontrol_pipeline::control_file::{ControlInput, Target};
+use maskcontrol_pipeline::text::TextEncoder;
+use maskcontrol_pipeline::{Generator, Parts, Request, Result};
 
 /// The demo's prompt.
 pub const PROMPT: &str = "a person walks in a circle while waving the left hand";

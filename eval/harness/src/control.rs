@@ -9,7 +9,7 @@
 
 use maskcontrol_control::{ErrorTrace, OptimizationConfig};
 use maskcontrol_data::humanml3d::{Dataset, Split};
-use maskcontrol_eval::control::{control_errors, foot_skating_ratio, Averaging, ControlErrors, JointTarget};
+use maskcontrol_metrics::control::{control_errors, foot_skating_ratio, Averaging, ControlErrors};
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::skeleton::CONTROL_JOINTS;
 use maskcontrol_motion::{recover_from_ric, Features, Joints};
@@ -17,10 +17,12 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::control_file::{ControlInput, Target};
-use crate::generator::{Generator, Request};
-use crate::text_motion_eval::{scores, shuffled_captions, Evaluator, TextMotionScores};
-use crate::Result;
+use maskcontrol_pipeline::control_file::{ControlInput, Target};
+use maskcontrol_pipeline::report::joint_targets;
+use maskcontrol_pipeline::{Generator, Request, Result};
+
+use crate::table::{control_row_name, steps_suffix, Row};
+use crate::text_motion::{scores, shuffled_captions, Evaluator, TextMotionScores};
 
 /// Which joints a case controls (reference §7.1).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -45,6 +47,50 @@ pub enum Protocol {
 }
 
 impl Protocol {
+    /// The name reports and tables give it (as serialised).
+    pub fn name(self) -> &'static str {
+        match self {
+            Protocol::Pelvis => "pelvis",
+            Protocol::LeftFoot => "left_foot",
+            Protocol::RightFoot => "right_foot",
+            Protocol::Head => "head",
+            Protocol::LeftWrist => "left_wrist",
+            Protocol::RightWrist => "right_wrist",
+            Protocol::Lower => "lower",
+            Protocol::All => "all",
+            Protocol::RandomJoint => "random_joint",
+            Protocol::Cross => "cross",
+        }
+    }
+
+    /// A comma-separated list as the command line takes it: pelvis, left-foot, right-foot,
+    /// head, left-wrist, right-wrist, lower, all, random, cross; `joints` for the six single
+    /// joints, `paper` for pelvis, random and cross.
+    pub fn parse_list(list: &str) -> Result<Vec<Self>, String> {
+        use Protocol::*;
+        let mut out = Vec::new();
+        for name in list.split(',').map(str::trim) {
+            match name {
+                "pelvis" => out.push(Pelvis),
+                "left-foot" => out.push(LeftFoot),
+                "right-foot" => out.push(RightFoot),
+                "head" => out.push(Head),
+                "left-wrist" => out.push(LeftWrist),
+                "right-wrist" => out.push(RightWrist),
+                "lower" => out.push(Lower),
+                "all" => out.push(All),
+                "random" | "random-joint" => out.push(RandomJoint),
+                "cross" => out.push(Cross),
+                "joints" => out.extend([Pelvis, LeftFoot, RightFoot, Head, LeftWrist, RightWrist]),
+                "paper" => out.extend([Pelvis, RandomJoint, Cross]),
+                other => return Err(format!(
+                    "unknown protocol '{other}' (pelvis, left-foot, right-foot, head, left-wrist, right-wrist, lower, all, random, cross; joints = the six single joints, paper = pelvis,random,cross)"
+                )),
+            }
+        }
+        Ok(out)
+    }
+
     /// The joints of the fixed protocols; `None` for those drawn per clip.
     pub fn fixed_joints(self) -> Option<Vec<usize>> {
         Some(match self {
@@ -70,6 +116,26 @@ pub enum Density {
 }
 
 pub const DENSITIES: [Density; 5] = [Density::Frames(1), Density::Frames(2), Density::Frames(5), Density::Share(0.25), Density::Share(1.0)];
+
+impl Density {
+    /// `mixed` ([`DENSITIES`]), or a comma-separated list of frame counts and percentages
+    /// (`1`, `25%`).
+    pub fn parse_list(list: &str) -> Result<Vec<Self>, String> {
+        if list.trim() == "mixed" {
+            return Ok(DENSITIES.to_vec());
+        }
+        list.split(',')
+            .map(str::trim)
+            .map(|d| {
+                let bad = || format!("'{d}' is not `mixed`, a frame count (1, 2, 5) or a percentage (25%, 100%)");
+                match d.strip_suffix('%') {
+                    Some(p) => p.parse::<f64>().ok().filter(|p| *p > 0.0 && *p <= 100.0).map(|p| Density::Share(p / 100.0)).ok_or_else(bad),
+                    None => d.parse::<usize>().ok().filter(|n| *n > 0).map(Density::Frames).ok_or_else(bad),
+                }
+            })
+            .collect()
+    }
+}
 
 #[derive(Clone, Debug, Serialize)]
 pub struct Case {
@@ -241,11 +307,6 @@ pub fn cases(
     Ok(out)
 }
 
-/// The targets of a control input, for the metrics.
-pub fn joint_targets(control: &ControlInput) -> Vec<JointTarget> {
-    control.targets.iter().map(|t| JointTarget { frame: t.frame, joint: t.joint, position: t.position.map(f64::from) }).collect()
-}
-
 /// Distances between a motion and its targets, and the paper's metrics.
 pub fn errors(control: &ControlInput, joints: &Joints) -> Errors {
     let targets = joint_targets(control);
@@ -318,19 +379,12 @@ pub fn run(
     type Measured = (Summary, Vec<Errors>, Vec<ErrorTrace>);
     let mut measure = |regularize: bool, optimization: &OptimizationConfig| -> Result<Measured> {
         let motions = generator.generate_controlled(&requests, &controls, config, regularize, optimization, &mut *progress)?;
-        let traces = motions.iter().map(|m| m.report.final_trace.clone()).collect();
+        let traces = motions.iter().map(|m| m.final_trace.clone()).collect();
         let features: Vec<Features> = motions.iter().map(|m| m.features.clone()).collect();
         let per_case: Vec<Errors> = motions
             .iter()
             .zip(&controls)
-            .map(|(m, c)| {
-                let r = &m.report;
-                Errors {
-                    iterations: r.step_iterations.iter().sum::<usize>() + r.final_iterations,
-                    seconds: r.seconds.total(),
-                    ..errors(c, &recover_from_ric(&m.features))
-                }
-            })
+            .map(|(m, c)| Errors { iterations: m.report.iterations.total, seconds: m.report.seconds.total, ..errors(c, &m.joints) })
             .collect();
         Ok((summary(&per_case, reference.as_ref().map(|r| r.scores(&features))), per_case, traces))
     };
@@ -359,4 +413,102 @@ pub fn run(
         controlled,
         base,
     })
+}
+
+/// What `eval control` runs: every protocol, `repeats` times, on the same clips of a split.
+#[derive(Clone, Debug)]
+pub struct Settings {
+    pub protocols: Vec<Protocol>,
+    pub densities: Vec<Density>,
+    pub split: Split,
+    /// Clips per protocol: the first usable ones of a fixed shuffle of the split.
+    pub clips: usize,
+    /// Seed of the target draws; clip k is generated with seed + k, repeat r adds 1000 r.
+    pub seed: u64,
+    pub repeats: u64,
+    pub generation: GenerationConfig,
+    pub optimization: OptimizationConfig,
+    /// Through the model folder's Logits Regularizer (when it has one).
+    pub regularize: bool,
+    /// Also the base alone, as the reference row.
+    pub with_base: bool,
+}
+
+/// What an evaluation tells its caller as it goes, for progress bars and printed rows.
+pub enum Event<'a> {
+    /// A protocol's repeat begins: at most this many optimisation iterations follow.
+    Run { protocol: Protocol, repeat: u64, planned_iterations: u64 },
+    /// Optimisation iterations just ran.
+    Iterations(u64),
+    /// A row of a repeat (`repeat` is `None` when there is only one).
+    Row { protocol: Protocol, clips: usize, name: &'a str, repeat: Option<u64>, summary: &'a Summary },
+    /// The ground truth against shifted captions (a negative control).
+    ShuffledCaptions { protocol: Protocol, clips: usize, repeat: Option<u64>, scores: &'a TextMotionScores },
+}
+
+/// The rows of every protocol (means over the repeats) and the full report of each run, as
+/// `eval control --json` writes them.
+#[derive(Clone, Debug, Serialize)]
+pub struct Evaluation {
+    pub rows: Vec<Row>,
+    pub generation: GenerationConfig,
+    pub reports: Vec<Report>,
+}
+
+/// Run `settings` with `generator` on `dataset`: per protocol and repeat, the model's control
+/// (the controlled row), the base alone and, with an evaluator, the ground truth.
+pub fn evaluate(
+    generator: &Generator,
+    dataset: &Dataset,
+    evaluator: Option<&Evaluator>,
+    settings: &Settings,
+    observe: &mut dyn FnMut(Event),
+) -> Result<Evaluation> {
+    let control_name = control_row_name(settings.regularize, &settings.optimization, settings.generation.steps);
+    let base_name = format!("base{}", steps_suffix(settings.generation.steps));
+    let (mut reports, mut rows) = (Vec::new(), Vec::new());
+    for &protocol in &settings.protocols {
+        // Row name -> its summary in each repeat, in the order the rows first appear.
+        let mut by_row: Vec<(String, Vec<Summary>)> = Vec::new();
+        let mut clips = 0;
+        for r in 0..settings.repeats {
+            let seed = settings.seed + 1000 * r;
+            let cases = cases(dataset, settings.split, settings.clips, protocol, &settings.densities, seed, generator)?;
+            clips = cases.len();
+            let batches = cases.len().div_ceil(32) as u64;
+            let planned_iterations = batches * settings.optimization.planned_iterations(settings.generation.steps);
+            observe(Event::Run { protocol, repeat: r, planned_iterations });
+            let report = run(
+                generator,
+                protocol,
+                cases,
+                seed,
+                &settings.generation,
+                &settings.optimization,
+                settings.regularize,
+                settings.with_base,
+                evaluator,
+                &mut |n| observe(Event::Iterations(n)),
+            )?;
+            let repeat = (settings.repeats > 1).then_some(r);
+            let named = [
+                ("ground truth", report.ground_truth_summary.as_ref()),
+                (control_name.as_str(), Some(&report.controlled_summary)),
+                (base_name.as_str(), report.base_summary.as_ref()),
+            ];
+            for (name, summary) in named.into_iter().filter_map(|(n, s)| s.map(|s| (n, s))) {
+                observe(Event::Row { protocol, clips, name, repeat, summary });
+                match by_row.iter_mut().find(|(n, _)| n == name) {
+                    Some((_, list)) => list.push(summary.clone()),
+                    None => by_row.push((name.to_string(), vec![summary.clone()])),
+                }
+            }
+            if let Some(scores) = &report.shuffled_ground_truth {
+                observe(Event::ShuffledCaptions { protocol, clips, repeat, scores });
+            }
+            reports.push(report);
+        }
+        rows.extend(by_row.iter().map(|(name, list)| Row::new(protocol, clips, name, list)));
+    }
+    Ok(Evaluation { rows, generation: settings.generation.clone(), reports })
 }

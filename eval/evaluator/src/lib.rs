@@ -1,6 +1,6 @@
 //! A text-motion evaluator: one embedding per motion and one per text, close together when the
 //! text describes the motion. FID, R-precision, the matching score and diversity
-//! (`maskcontrol_eval::text_motion`, reference §7.3) are computed on these embeddings.
+//! (`maskcontrol_metrics::text_motion`, reference §7.3) are computed on these embeddings.
 //!
 //! The literature's evaluator (Guo et al., CVPR 2022, <https://arxiv.org/abs/2204.14109>) is a
 //! convolutional movement encoder, a bidirectional GRU over its output and a GRU text encoder over
@@ -22,9 +22,11 @@
 //! do.
 
 mod config;
+mod inputs;
 mod model;
 
 pub use config::EvaluatorConfig;
+pub use inputs::{embed_inputs, embedding_rows, evaluator_input};
 pub use model::{contrastive_loss, TextMotionEvaluator};
 
 /// The features the evaluator reads: HumanML3D's 263 without the 4 foot contacts at the end.

@@ -5,49 +5,12 @@
 use std::path::Path;
 
 use burn::prelude::*;
-use burn::tensor::TensorData;
-use maskcontrol_eval::text_motion::{diversity, fid, matching_score, r_precision};
-use maskcontrol_evaluator::{TextMotionEvaluator, MOTION_FEATURES};
+use maskcontrol_evaluator::{embed_inputs, embedding_rows, evaluator_input, TextMotionEvaluator};
+use maskcontrol_metrics::text_motion::{diversity, fid, matching_score, r_precision, EVALUATION_SEED};
 use maskcontrol_motion::{Features, Normalizer};
+use maskcontrol_pipeline::model_dir::{Component, ModelDir};
+use maskcontrol_pipeline::Result;
 use serde::Serialize;
-
-use crate::model_dir::{Component, ModelDir};
-use crate::Result;
-
-/// Motions per evaluator pass.
-const CHUNK: usize = 32;
-/// The reference's evaluation seed: diversity's random pairs and the fixed shuffle that mixes
-/// labels within each batch of 32.
-pub const EVALUATION_SEED: u64 = 10107;
-
-/// The evaluator's input: normalised features without the 4 foot contacts at the end.
-pub fn evaluator_input(normalized: &Features) -> Vec<f32> {
-    normalized.frames.iter().flat_map(|f| f[..MOTION_FEATURES].iter().map(|v| *v as f32)).collect()
-}
-
-/// The rows of a `[n, d]` tensor.
-pub fn rows(t: Tensor<2>) -> Vec<Vec<f64>> {
-    let [_, d] = t.dims();
-    let flat = t.into_data().convert::<f32>().try_to_vec::<f32>().expect("floats");
-    flat.chunks(d).map(|r| r.iter().map(|v| f64::from(*v)).collect()).collect()
-}
-
-/// Embeddings of motions given as evaluator inputs (`[frames][MOTION_FEATURES]` flattened, at
-/// least 4 frames each), in zero-padded batches.
-pub fn embed_inputs(model: &TextMotionEvaluator, inputs: &[Vec<f32>], device: &Device) -> Vec<Vec<f64>> {
-    let mut out = Vec::with_capacity(inputs.len());
-    for chunk in inputs.chunks(CHUNK) {
-        let lengths: Vec<usize> = chunk.iter().map(|m| m.len() / MOTION_FEATURES).collect();
-        let frames = lengths.iter().copied().max().unwrap_or(0);
-        let mut flat = vec![0.0; chunk.len() * frames * MOTION_FEATURES];
-        for (k, m) in chunk.iter().enumerate() {
-            flat[k * frames * MOTION_FEATURES..][..m.len()].copy_from_slice(m);
-        }
-        let x = Tensor::<3>::from_data(TensorData::new(flat, [chunk.len(), frames, MOTION_FEATURES]), device);
-        out.extend(rows(model.embed_motion(x, &lengths)));
-    }
-    out
-}
 
 /// A model folder's evaluator with the normalisation it was trained on.
 pub struct Evaluator {
@@ -74,7 +37,7 @@ impl Evaluator {
 
     /// One embedding per sentence embedding (`[n, text_dim]`).
     pub fn texts(&self, sentences: Tensor<2>) -> Vec<Vec<f64>> {
-        rows(self.model.embed_text(sentences.to_device(&self.device)))
+        embedding_rows(self.model.embed_text(sentences.to_device(&self.device)))
     }
 }
 
@@ -136,7 +99,7 @@ pub fn ground_truth(
     dataset: &maskcontrol_data::humanml3d::Dataset,
     split: maskcontrol_data::humanml3d::Split,
     evaluator: &Evaluator,
-    generator: &crate::Generator,
+    generator: &maskcontrol_pipeline::Generator,
 ) -> Result<GroundTruthReport> {
     use rand::SeedableRng;
     let lengths = generator.lengths();

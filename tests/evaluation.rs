@@ -1,18 +1,12 @@
-//! The text-motion evaluator: `train evaluator` on a tiny config and real clips, and the
-//! committed evaluator (`models/cpu`) on the real test split's ground truth, beside the negative
-//! controls that must score clearly lower.
+//! Evaluation: `train evaluator` on a tiny config and real clips; the committed tokenizer and
+//! evaluator on the whole real test split (prepared once for both), the evaluator beside the
+//! negative controls that must score clearly lower; figures and tables from committed reports.
 
 mod common;
 
 use std::path::{Path, PathBuf};
 
 use common::*;
-
-fn text_encoder() -> PathBuf {
-    let dir = repo().join(maskcontrol_pipeline::text::DEFAULT_DIR);
-    assert!(dir.join("model.safetensors").is_file(), "run scripts/setup-text-encoder.sh");
-    dir
-}
 
 fn config(root: &Path, dataset: &Path, out: &Path, temperature: f64) -> PathBuf {
     let path = root.join("evaluator.toml");
@@ -50,18 +44,38 @@ fn the_evaluator_trains_into_a_model_folder() {
     assert!(last < first * 0.8, "contrastive loss {first:.3} -> {last:.3}");
 }
 
+/// Issue 3's figure: the committed `cpu` tokenizer (`models/cpu-tokenizer`) reconstructs the
+/// real Bandai-Namco test split within 50 mm global MPJPE.
+#[test]
+fn committed_cpu_tokenizer_is_within_50_mm_on_the_test_split() {
+    let root = tempfile::tempdir().unwrap();
+    let data = full_dataset();
+    let json = root.path().join("eval.json");
+    let model = repo().join("models/cpu-tokenizer");
+    let o =
+        maskcontrol(&["vq", "eval", "--model", path_str(&model), "--data", path_str(data), "--split", "test", "--json", path_str(&json)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let eval: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(eval["motions"], 964, "the test split changed");
+    let mpjpe = eval["mpjpe_mm"].as_f64().unwrap();
+    assert!(mpjpe <= 50.0, "test-split global MPJPE {mpjpe:.2} mm, above issue 3's 50 mm");
+    // The figure docs/results/tokenizer.md records for these weights (deterministic on one backend): a change
+    // here means the data preparation or the decoding changed.
+    assert!((mpjpe - 46.42).abs() < 0.2, "test-split global MPJPE {mpjpe:.2} mm, docs/results/tokenizer.md records 46.42 mm");
+    let used: Vec<f64> = eval["usage"].as_array().unwrap().iter().map(|u| u["used"].as_f64().unwrap()).collect();
+    assert_eq!(used.len(), 6);
+    assert!(used.iter().all(|u| *u > 0.9), "codebook usage {used:?}");
+}
+
 #[test]
 fn committed_evaluator_on_the_test_split_ground_truth() {
     let root = tempfile::tempdir().unwrap();
-    let data = root.path().join("bandai-namco-hml");
-    let o =
-        maskcontrol(&["prepare", "bvh", "--input", path_str(&bandai()), "--preset", "bandai-namco", "--mirror", "--out", path_str(&data)]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let data = full_dataset();
     let model = repo().join("models/cpu");
     let (encoder, json) = (text_encoder(), root.path().join("report.json"));
     // `maskcontrol eval <what> --model models/cpu --data <data> ... --json <file>`, read back.
     let eval = |what: &str, more: &[&str]| -> serde_json::Value {
-        let mut args = vec!["eval", what, "--model", path_str(&model), "--data", path_str(&data)];
+        let mut args = vec!["eval", what, "--model", path_str(&model), "--data", path_str(data)];
         args.extend(["--text-encoder", path_str(&encoder), "--json", path_str(&json)]);
         args.extend(more);
         let o = maskcontrol(&args);

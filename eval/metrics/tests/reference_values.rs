@@ -4,8 +4,8 @@
 
 use std::path::PathBuf;
 
-use maskcontrol_eval::control::{control_errors, foot_skating_ratio, Averaging, JointTarget};
-use maskcontrol_eval::text_motion::{diversity_of_pairs, fid, matching_score, r_precision};
+use maskcontrol_metrics::control::{control_errors, foot_skating_ratio, Averaging, JointTarget};
+use maskcontrol_metrics::text_motion::{diversity_of_pairs, fid, matching_score, r_precision};
 use maskcontrol_motion::Joints;
 use serde_json::Value;
 

@@ -1,0 +1,59 @@
+//! What an optimisation stage reports, shared by the AdamW loop ([`crate::optimize`]) and
+//! L-BFGS ([`crate::lbfgs`]).
+
+use burn::prelude::*;
+use serde::Serialize;
+
+use crate::objective::TermValues;
+
+/// Told how many iterations just ran (over the batch), for a progress bar.
+pub type Progress<'a> = &'a mut dyn FnMut(u64);
+
+/// What one optimisation stage did.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct StageReport {
+    /// Iterations each sample ran before it met the tolerance (or ran out).
+    pub iterations: Vec<usize>,
+    /// Each sample's terms after the stage.
+    pub terms: Vec<TermValues>,
+    /// Wall time of the stage for the whole batch.
+    pub seconds: f64,
+    /// Each sample's target errors after 0, 1, 2, ... updates, up to where the batch stopped.
+    #[serde(skip)]
+    pub traces: Vec<ErrorTrace>,
+}
+
+/// One sample's target errors along an optimisation: entry `i` is after `i` updates; a sample
+/// that met the tolerance keeps its values from then on.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ErrorTrace {
+    pub mean_m: Vec<f32>,
+    pub worst_m: Vec<f32>,
+}
+
+impl ErrorTrace {
+    pub(crate) fn push(&mut self, terms: &TermValues) {
+        self.mean_m.push(terms.mean_target_m as f32);
+        self.worst_m.push(terms.worst_target_m as f32);
+    }
+
+    /// `(mean, worst)` after `updates` updates: the last recorded values when the trace
+    /// stopped earlier (every later update was skipped).
+    pub fn at(&self, updates: usize) -> Option<(f32, f32)> {
+        let i = updates.min(self.mean_m.len().checked_sub(1)?);
+        Some((self.mean_m[i], self.worst_m[i]))
+    }
+}
+
+/// Whether a sample has met its goals: every target within `tolerance` and no penalty left.
+pub(crate) fn met(terms: &TermValues, tolerance: Option<f64>) -> bool {
+    tolerance.is_some_and(|tol| terms.worst_target_m <= tol && terms.obstacles <= 1e-7 && terms.floor <= 1e-7)
+}
+
+/// What one decoder pass gives the optimisers: each sample's loss and terms, and the gradient
+/// of the summed loss with respect to the optimised tensor (inner device).
+pub(crate) struct Evaluated<const D: usize> {
+    pub losses: Vec<f32>,
+    pub terms: Vec<TermValues>,
+    pub gradient: Tensor<D>,
+}

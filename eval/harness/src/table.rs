@@ -1,0 +1,212 @@
+//! Result tables: the rows of `eval control` (a protocol, a method, its figures averaged over
+//! repeats with their 95 % intervals) and their Markdown layout, that of the paper's appendix
+//! tables 7, 10 and 11.
+
+use maskcontrol_control::OptimizationConfig;
+use maskcontrol_metrics::text_motion::MeanInterval;
+use maskcontrol_mmm::generate::GenerationConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::control::{Protocol, Summary};
+use crate::text_motion::TextMotionScores;
+use crate::{HarnessError, Result};
+
+/// One row of the results table: the keys scripts read (means over the repeats), and with
+/// several repeats the 95 % interval of each (`ci95`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    pub name: String,
+    pub protocol: String,
+    pub clips: usize,
+    pub repeats: usize,
+    pub fid: Option<f64>,
+    pub r_precision_top1: Option<f64>,
+    pub r_precision_top3: Option<f64>,
+    pub matching_score: Option<f64>,
+    pub diversity: Option<f64>,
+    pub foot_skating_ratio: f64,
+    pub traj_err_50cm: f64,
+    pub loc_err_50cm: f64,
+    pub avg_err_m: f64,
+    pub seconds_per_sample: f64,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub ci95: Option<serde_json::Value>,
+}
+
+impl Row {
+    /// The row of `name` on `protocol` from its summary in each repeat.
+    pub fn new(protocol: Protocol, clips: usize, name: &str, list: &[Summary]) -> Self {
+        let of = |f: &dyn Fn(&Summary) -> f64| MeanInterval::of(&list.iter().map(f).collect::<Vec<_>>());
+        let text = |f: &dyn Fn(&TextMotionScores) -> Option<f64>| {
+            list.iter().map(|s| s.text_motion.as_ref().and_then(f)).collect::<Option<Vec<f64>>>().map(|v| MeanInterval::of(&v))
+        };
+        let (fid, r1, r3) = (text(&|t| Some(t.fid)), text(&|t| t.r_precision_top1), text(&|t| t.r_precision_top3));
+        let (matching, diversity) = (text(&|t| t.matching_score), text(&|t| Some(t.diversity)));
+        let (skating, traj, loc) = (of(&|s| s.foot_skating_ratio), of(&|s| s.traj_err_50cm), of(&|s| s.loc_err_50cm));
+        let (avg, seconds) = (of(&|s| s.avg_err_m), of(&|s| s.seconds_per_sample));
+        let interval = |m: Option<MeanInterval>| m.map(|m| m.ci95);
+        let ci95 = (list.len() > 1).then(|| {
+            serde_json::json!({
+                "fid": interval(fid), "r_precision_top1": interval(r1), "r_precision_top3": interval(r3),
+                "matching_score": interval(matching), "diversity": interval(diversity),
+                "foot_skating_ratio": skating.ci95, "traj_err_50cm": traj.ci95, "loc_err_50cm": loc.ci95,
+                "avg_err_m": avg.ci95, "seconds_per_sample": seconds.ci95,
+            })
+        });
+        let mean = |m: Option<MeanInterval>| m.map(|m| m.mean);
+        Self {
+            name: name.to_string(),
+            protocol: protocol.name().to_string(),
+            clips,
+            repeats: list.len(),
+            fid: mean(fid),
+            r_precision_top1: mean(r1),
+            r_precision_top3: mean(r3),
+            matching_score: mean(matching),
+            diversity: mean(diversity),
+            foot_skating_ratio: skating.mean,
+            traj_err_50cm: traj.mean,
+            loc_err_50cm: loc.mean,
+            avg_err_m: avg.mean,
+            seconds_per_sample: seconds.mean,
+            ci95,
+        }
+    }
+
+    /// `mean` or `mean ± interval` for the table.
+    fn cell(&self, key: &str, value: Option<f64>, digits: usize) -> String {
+        let Some(v) = value else { return "-".to_string() };
+        match self.ci95.as_ref().and_then(|c| c[key].as_f64()) {
+            Some(ci) => format!("{v:.digits$} ± {ci:.digits$}"),
+            None => format!("{v:.digits$}"),
+        }
+    }
+}
+
+/// The rows as a Markdown table laid out like the paper's appendix tables 7, 10 and 11.
+pub fn markdown_table(rows: &[Row]) -> String {
+    let mut out = String::from(
+        "| Protocol | Method | Clips | FID | R-prec. top-1 | R-prec. top-3 | Matching | Diversity | Foot skating | Traj. Err. (50 cm) | Loc. Err. (50 cm) | Avg. Err. (m) | s / sample |\n",
+    );
+    out.push_str("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    for r in rows {
+        let cells = [
+            r.cell("fid", r.fid, 3),
+            r.cell("r_precision_top1", r.r_precision_top1, 3),
+            r.cell("r_precision_top3", r.r_precision_top3, 3),
+            r.cell("matching_score", r.matching_score, 3),
+            r.cell("diversity", r.diversity, 3),
+            r.cell("foot_skating_ratio", Some(r.foot_skating_ratio), 3),
+            r.cell("traj_err_50cm", Some(r.traj_err_50cm), 3),
+            r.cell("loc_err_50cm", Some(r.loc_err_50cm), 3),
+            r.cell("avg_err_m", Some(r.avg_err_m), 4),
+            r.cell("seconds_per_sample", Some(r.seconds_per_sample), 2),
+        ];
+        out.push_str(&format!("| {} | {} | {} | {} |\n", r.protocol, r.name, r.clips, cells.join(" | ")));
+    }
+    out
+}
+
+/// The rows of several `eval control --json` reports (`(name, text)` each, the name for
+/// errors), grouped by protocol in the order the protocols first appear; a row that several
+/// reports share (the ground truth) once.
+pub fn merge_reports(reports: &[(String, String)]) -> Result<Vec<Row>> {
+    #[derive(Deserialize)]
+    struct Report {
+        rows: Vec<Row>,
+    }
+    let mut rows: Vec<Row> = Vec::new();
+    for (name, text) in reports {
+        let report: Report =
+            serde_json::from_str(text).map_err(|e| HarnessError::Report(format!("{name}: not an `eval control --json` report ({e})")))?;
+        for row in report.rows {
+            if !rows.iter().any(|r| r.protocol == row.protocol && r.name == row.name && r.clips == row.clips) {
+                rows.push(row);
+            }
+        }
+    }
+    let protocols = distinct(rows.iter().map(|r| &r.protocol));
+    Ok(protocols.iter().flat_map(|p| rows.iter().filter(|r| &r.protocol == p).cloned().collect::<Vec<_>>()).collect())
+}
+
+/// The distinct names, in the order they first appear.
+pub fn distinct<'a>(names: impl Iterator<Item = &'a String>) -> Vec<String> {
+    let mut seen: Vec<String> = Vec::new();
+    for n in names {
+        if !seen.contains(n) {
+            seen.push(n.clone());
+        }
+    }
+    seen
+}
+
+/// What a row or curve name adds for a number of unmasking steps other than the sampler's
+/// default (`, 1 step`, `, 4 steps`), so tables of several runs stay readable.
+pub fn steps_suffix(steps: usize) -> String {
+    match steps {
+        n if n == GenerationConfig::default().steps => String::new(),
+        1 => ", 1 step".to_string(),
+        n => format!(", {n} steps"),
+    }
+}
+
+/// What a row name adds when `config`'s polish departs from its preset's (`, no polish`,
+/// `, polish 200`), so tables of both stay readable.
+pub fn polish_suffix(config: &OptimizationConfig) -> String {
+    let preset = OptimizationConfig::preset(config.preset);
+    match (config.polish_iters, config.handover) {
+        (n, h) if n == preset.polish_iters && h == preset.handover => String::new(),
+        (0, _) => ", no polish".to_string(),
+        (n, Some(h)) => format!(", polish {n} from {:.1} cm", h * 100.0),
+        (n, None) => format!(", polish {n}"),
+    }
+}
+
+/// The controlled row's name: what steered the motion (`regularizer`, `regularizer + fast`,
+/// `accurate`), then what departs from the preset and the sampler.
+pub fn control_row_name(regularized: bool, config: &OptimizationConfig, steps: usize) -> String {
+    let preset = config.preset.name();
+    let what = match (regularized, config.is_off()) {
+        (true, true) => "regularizer".to_string(),
+        (true, false) => format!("regularizer + {preset}"),
+        (false, _) => preset.to_string(),
+    };
+    what + &polish_suffix(config) + &steps_suffix(steps)
+}
+
+#[cfg(test)]
+mod tests {
+    use maskcontrol_control::Preset;
+
+    use super::*;
+
+    #[test]
+    fn row_names_say_what_departs_from_the_preset() {
+        let accurate = OptimizationConfig::preset(Preset::Accurate);
+        assert_eq!(control_row_name(true, &accurate, 10), "regularizer + accurate");
+        assert_eq!(control_row_name(false, &OptimizationConfig { polish_iters: 0, ..accurate }, 10), "accurate, no polish");
+        assert_eq!(control_row_name(true, &OptimizationConfig::off(), 1), "regularizer, 1 step");
+        let fast = OptimizationConfig::preset(Preset::Fast);
+        assert_eq!(
+            control_row_name(false, &OptimizationConfig { polish_iters: 50, handover: Some(0.02), ..fast }, 4),
+            "fast, polish 50 from 2.0 cm, 4 steps"
+        );
+    }
+
+    #[test]
+    fn merged_reports_keep_shared_rows_once_and_name_a_bad_file() {
+        let row = |name: &str, protocol: &str| {
+            serde_json::json!({"name": name, "protocol": protocol, "clips": 2, "repeats": 1, "fid": null,
+                "r_precision_top1": null, "r_precision_top3": null, "matching_score": null, "diversity": null,
+                "foot_skating_ratio": 0.1, "traj_err_50cm": 0.0, "loc_err_50cm": 0.0, "avg_err_m": 0.01, "seconds_per_sample": 1.0})
+        };
+        let a = serde_json::json!({"rows": [row("ground truth", "pelvis"), row("fast", "pelvis"), row("fast", "cross")]});
+        let b = serde_json::json!({"rows": [row("ground truth", "pelvis"), row("accurate", "pelvis")]});
+        let rows = merge_reports(&[("a".into(), a.to_string()), ("b".into(), b.to_string())]).unwrap();
+        let names: Vec<(&str, &str)> = rows.iter().map(|r| (r.protocol.as_str(), r.name.as_str())).collect();
+        assert_eq!(names, [("pelvis", "ground truth"), ("pelvis", "fast"), ("pelvis", "accurate"), ("cross", "fast")]);
+        assert!(markdown_table(&rows).lines().count() == 6);
+        let e = merge_reports(&[("odd.json".into(), "{}".into())]).unwrap_err().to_string();
+        assert!(e.contains("odd.json") && e.contains("eval control"), "{e}");
+    }
+}
