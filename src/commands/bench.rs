@@ -3,27 +3,17 @@
 use std::path::PathBuf;
 
 use anyhow::Result;
-use clap::{Args, ValueEnum};
+use clap::Args;
 use maskcontrol_control::Preset;
 use maskcontrol_harness::bench::{self, Run, Sizes, Timing};
 use maskcontrol_pipeline::text::TextEncoder;
 
 use crate::backend::{self, Backend};
 
-#[derive(Clone, Copy, ValueEnum)]
-pub enum SizesArg {
-    /// The published sizes (width 512 tokenizer, 8-layer transformers of width 384).
-    Paper,
-    /// The committed `cpu` sizes.
-    Cpu,
-    /// Tiny models, for tests.
-    Tiny,
-}
-
 #[derive(Args)]
 pub struct BenchArgs {
-    #[arg(long, value_enum, default_value_t = SizesArg::Paper)]
-    sizes: SizesArg,
+    #[arg(long, value_enum, default_value_t = Sizes::Paper)]
+    sizes: Sizes,
     /// Requests generated together (the official figures are at batch 1).
     #[arg(long, default_value_t = 1)]
     batch: usize,
@@ -76,11 +66,7 @@ pub fn run(a: BenchArgs, backend: Option<Backend>) -> Result<()> {
     let ends = runs(&a.presets)?;
     let device = backend::device(backend.unwrap_or(Backend::Cpu))?;
     let encoder = TextEncoder::load(&super::text_encoder_dir(a.text_encoder.clone())?, &device)?;
-    let sizes = match a.sizes {
-        SizesArg::Paper => Sizes::Paper,
-        SizesArg::Cpu => Sizes::Cpu,
-        SizesArg::Tiny => Sizes::Tiny,
-    };
+    let sizes = a.sizes;
     let generator = bench::random_generator(sizes, encoder, &device);
     let spinner = indicatif::ProgressBar::new_spinner();
     spinner.enable_steady_tick(std::time::Duration::from_millis(200));

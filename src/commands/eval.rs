@@ -2,8 +2,9 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::{Args, Subcommand};
-use maskcontrol_data::humanml3d::Dataset;
-use maskcontrol_harness::control::{self, Density, Event, Protocol, Settings, Summary};
+use maskcontrol_data::humanml3d::{Dataset, Split};
+use maskcontrol_harness::control::{Density, Protocol, Summary};
+use maskcontrol_harness::table::{Event, Settings};
 use maskcontrol_harness::text_motion::{self, Evaluator, TextMotionScores};
 use maskcontrol_harness::{figures, table, text_checks};
 use maskcontrol_mmm::generate::GenerationConfig;
@@ -11,7 +12,6 @@ use maskcontrol_pipeline::Generator;
 
 use crate::backend::{self, Backend};
 use crate::commands::sampling::{OptimizationArgs, SamplerArgs};
-use crate::commands::vq::SplitArg;
 
 /// The settings of `eval control`.
 #[derive(Args)]
@@ -28,8 +28,8 @@ pub struct ControlArgs {
     /// "regularizer off"; the base row never has it).
     #[arg(long)]
     no_regularizer: bool,
-    #[arg(long, value_enum, default_value_t = SplitArg::Test)]
-    split: SplitArg,
+    #[arg(long, value_enum, default_value_t = Split::Test)]
+    split: Split,
     /// Clips per protocol: the first N usable clips of a fixed shuffle of the split.
     #[arg(long, default_value_t = 200)]
     clips: usize,
@@ -85,8 +85,8 @@ pub enum Eval {
         #[command(flatten)]
         io: EvalIo,
         /// The split whose real clips are checked beside the prompts.
-        #[arg(long, value_enum, default_value_t = SplitArg::Test)]
-        split: SplitArg,
+        #[arg(long, value_enum, default_value_t = Split::Test)]
+        split: Split,
         /// Seeds per prompt.
         #[arg(long, default_value_t = 3)]
         seeds: u64,
@@ -108,16 +108,16 @@ pub enum Eval {
     TextMotion {
         #[command(flatten)]
         io: EvalIo,
-        #[arg(long, value_enum, default_value_t = SplitArg::Test)]
-        split: SplitArg,
+        #[arg(long, value_enum, default_value_t = Split::Test)]
+        split: Split,
     },
     /// Median pelvis speed of generated walks against the ground-truth walks of the same
     /// captions (every straight-walk clip of the split, its first caption, its length).
     WalkSpeed {
         #[command(flatten)]
         io: EvalIo,
-        #[arg(long, value_enum, default_value_t = SplitArg::Val)]
-        split: SplitArg,
+        #[arg(long, value_enum, default_value_t = Split::Val)]
+        split: Split,
         /// Seeds per caption (100, 101, ...).
         #[arg(long, default_value_t = 3)]
         seeds: u64,
@@ -198,7 +198,7 @@ fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> 
     let settings = Settings {
         protocols,
         densities,
-        split: a.split.into(),
+        split: a.split,
         clips: a.clips,
         seed: a.seed,
         repeats: a.repeats,
@@ -213,7 +213,7 @@ fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> 
     );
     let mut bar: Option<indicatif::ProgressBar> = None;
     let label = |name: &str, repeat: Option<u64>| repeat.map_or(name.to_string(), |r| format!("{name} (repeat {r})"));
-    let evaluation = control::evaluate(&generator, &dataset, evaluator.as_ref(), &settings, &mut |event| match event {
+    let evaluation = table::evaluate(&generator, &dataset, evaluator.as_ref(), &settings, &mut |event| match event {
         Event::Run { planned_iterations, .. } => bar = Some(super::progress_bar(planned_iterations, "optimisation iterations")),
         Event::Iterations(n) => bar.iter().for_each(|b| b.inc(n)),
         Event::Row { protocol, clips, name, repeat, summary } => {
@@ -265,10 +265,10 @@ fn print_row(p: Protocol, clips: usize, name: &str, s: &Summary) {
     );
 }
 
-fn walk_speed(io: EvalIo, split: SplitArg, seeds: u64, config: GenerationConfig, backend: Option<Backend>) -> Result<()> {
+fn walk_speed(io: EvalIo, split: Split, seeds: u64, config: GenerationConfig, backend: Option<Backend>) -> Result<()> {
     let (_, dataset, generator) = load(&io, backend)?;
     let seeds: Vec<u64> = (0..seeds).map(|s| 100 + s).collect();
-    let report = text_checks::walk_speeds(&generator, &dataset, split.into(), &seeds, &config)?;
+    let report = text_checks::walk_speeds(&generator, &dataset, split, &seeds, &config)?;
     if report.results.is_empty() {
         anyhow::bail!("{}: no straight-walk clips in that split", io.data.display());
     }
@@ -289,12 +289,12 @@ fn walk_speed(io: EvalIo, split: SplitArg, seeds: u64, config: GenerationConfig,
     write_json(&io, &report)
 }
 
-fn text_motion(io: EvalIo, split: SplitArg, backend: Option<Backend>) -> Result<()> {
+fn text_motion(io: EvalIo, split: Split, backend: Option<Backend>) -> Result<()> {
     let (model, dataset, generator) = load(&io, backend)?;
     let Some(evaluator) = Evaluator::load(&model, generator.device())? else {
         anyhow::bail!("{}: the model folder has no evaluator (train one: maskcontrol train evaluator)", model.display());
     };
-    let report = text_motion::ground_truth(&dataset, split.into(), &evaluator, &generator)?;
+    let report = text_motion::ground_truth(&dataset, split, &evaluator, &generator)?;
     println!(
         "{} split, {} clips (R-precision in batches of 32; chance: top-1 {:.3}, top-3 {:.3})",
         report.split,
@@ -321,11 +321,11 @@ fn text_motion(io: EvalIo, split: SplitArg, backend: Option<Backend>) -> Result<
     write_json(&io, &report)
 }
 
-fn text_checks(io: EvalIo, split: SplitArg, seeds: u64, config: GenerationConfig, backend: Option<Backend>) -> Result<()> {
+fn text_checks(io: EvalIo, split: Split, seeds: u64, config: GenerationConfig, backend: Option<Backend>) -> Result<()> {
     use text_checks::{kind_name, KINDS};
     let (_, dataset, generator) = load(&io, backend)?;
     let seeds: Vec<u64> = (0..seeds).map(|s| 1000 + s).collect();
-    let report = text_checks::run(&generator, &dataset, split.into(), &seeds, &config)?;
+    let report = text_checks::run(&generator, &dataset, split, &seeds, &config)?;
     let t = &report.thresholds;
     println!(
         "pass marks (half the median of the train split's real clips): walk travels >= {:.2} m/s (others below), \
@@ -360,11 +360,7 @@ fn text_checks(io: EvalIo, split: SplitArg, seeds: u64, config: GenerationConfig
         "({} prompts x {} seeds per row; ground truth: the {} split's clips of these labels)",
         report.rows[0].results.len(),
         seeds.len(),
-        report_split(split)
+        split
     );
     write_json(&io, &report)
-}
-
-fn report_split(split: SplitArg) -> String {
-    maskcontrol_data::humanml3d::Split::from(split).to_string()
 }

@@ -37,8 +37,8 @@ pub enum Vq {
         /// HumanML3D-layout dataset folder.
         #[arg(long)]
         data: PathBuf,
-        #[arg(long, value_enum, default_value_t = SplitArg::Test)]
-        split: SplitArg,
+        #[arg(long, value_enum, default_value_t = Split::Test)]
+        split: Split,
         /// Write the metrics as JSON here too.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -48,23 +48,6 @@ pub enum Vq {
         #[arg(long)]
         per_motion: Option<PathBuf>,
     },
-}
-
-#[derive(Clone, Copy, clap::ValueEnum)]
-pub enum SplitArg {
-    Train,
-    Val,
-    Test,
-}
-
-impl From<SplitArg> for Split {
-    fn from(s: SplitArg) -> Self {
-        match s {
-            SplitArg::Train => Split::Train,
-            SplitArg::Val => Split::Val,
-            SplitArg::Test => Split::Test,
-        }
-    }
 }
 
 pub fn run(cmd: Vq, backend: Option<Backend>) -> Result<()> {
@@ -96,7 +79,7 @@ pub fn run(cmd: Vq, backend: Option<Backend>) -> Result<()> {
             let vq = dir.load_vq(&device)?;
             let normalizer = dir.normalizer()?;
             let dataset = Dataset::open(&data)?;
-            let set = MotionSet::load(&dataset, split.into(), &normalizer, 4, 0)?;
+            let set = MotionSet::load(&dataset, split, &normalizer, 4, 0)?;
             let threshold = dir.vq_config()?.reset_threshold;
             let eval = evaluate(&vq, &set, &normalizer, threshold, &device)?;
             println!(

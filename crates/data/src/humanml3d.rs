@@ -22,7 +22,9 @@ use crate::{npy, DataError, Result};
 /// Frames per second of every HumanML3D motion.
 pub const FPS: f64 = 20.0;
 
+/// A dataset split. With the `clap` feature it is also the command line's `--split` value.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Split {
     Train,
     Val,

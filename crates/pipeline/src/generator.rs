@@ -206,7 +206,11 @@ impl Generator {
             for (k, features) in features.into_iter().enumerate() {
                 let step_iterations: Vec<usize> = steps.iter().map(|r| r.iterations[k]).collect();
                 let final_latent = last.iterations.get(k).copied().unwrap_or(0);
+                let request = &chunk[k];
                 let run = Run {
+                    text: request.text.clone(),
+                    frames: request.frames,
+                    seed: request.seed,
                     regularized: regularizer.is_some(),
                     terms: terms[k].clone(),
                     iterations: Iterations {
@@ -224,7 +228,7 @@ impl Generator {
                     },
                 };
                 let joints = in_frame_of(recover_from_ric_host(&features), offsets[first + k]);
-                let report = ControlReport::new(&chunk[k], &controls[first + k], &joints, optimization, run);
+                let report = ControlReport::new(&controls[first + k], &joints, optimization, run);
                 out.push(ControlledMotion { features, joints, report, final_trace: last.traces.get(k).cloned().unwrap_or_default() });
             }
         }

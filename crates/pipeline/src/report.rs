@@ -9,7 +9,6 @@ use maskcontrol_motion::{Joints, JOINT_NAMES};
 use serde::Serialize;
 
 use crate::control_file::ControlInput;
-use crate::generator::Request;
 
 /// The report of one controlled motion (`report.json`).
 #[derive(Clone, Debug, Serialize)]
@@ -95,6 +94,9 @@ pub struct Metrics {
 
 /// What the generator measured while it ran, before the motion is judged.
 pub(crate) struct Run {
+    pub text: String,
+    pub frames: usize,
+    pub seed: u64,
     pub regularized: bool,
     pub terms: TermValues,
     pub iterations: Iterations,
@@ -107,8 +109,8 @@ pub fn joint_targets(control: &ControlInput) -> Vec<JointTarget> {
 }
 
 impl ControlReport {
-    /// The report of `joints` (in `control`'s frame) generated for `request`.
-    pub(crate) fn new(request: &Request, control: &ControlInput, joints: &Joints, optimization: &OptimizationConfig, run: Run) -> Self {
+    /// The report of `joints` (in `control`'s frame) generated as `run` says.
+    pub(crate) fn new(control: &ControlInput, joints: &Joints, optimization: &OptimizationConfig, run: Run) -> Self {
         let targets = joint_targets(control);
         let reached = targets
             .iter()
@@ -126,9 +128,9 @@ impl ControlReport {
         let at = |threshold: f64| control_errors(joints, &targets, threshold, Averaging::PerFrame);
         let (e50, e20) = (at(0.5), at(0.2));
         Self {
-            text: request.text.clone(),
-            frames: request.frames,
-            seed: request.seed,
+            text: run.text,
+            frames: run.frames,
+            seed: run.seed,
             regularizer: run.regularized,
             preset: optimization.preset.name(),
             optimization: *optimization,

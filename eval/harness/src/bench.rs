@@ -23,16 +23,17 @@ pub const PROMPT: &str = "a person walks in a circle while waving the left hand"
 /// The demo's length.
 pub const FRAMES: usize = 196;
 
-/// Which model sizes to build.
+/// Which model sizes to build. With the `clap` feature it is also `bench`'s `--sizes` value.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum Sizes {
-    /// The published sizes (`paper()` of every config; the text width is the sentence
-    /// encoder's, 384 for MiniLM where the paper's CLIP gives 512).
+    /// The published sizes (width 512 tokenizer, 8-layer transformers of width 384; the text
+    /// width is the sentence encoder's, 384 for MiniLM where the paper's CLIP gives 512).
     Paper,
     /// The committed `cpu` sizes.
     Cpu,
-    /// For tests.
+    /// Tiny models, for tests.
     Tiny,
 }
 

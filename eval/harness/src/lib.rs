@@ -12,7 +12,8 @@
 //! - [`text_motion`]: FID, R-precision, matching score and diversity with the folder's
 //!   evaluator, and its check on the ground truth beside two negative controls;
 //! - [`text_checks`]: physical checks that generated motion follows its text;
-//! - [`table`]: the rows of the results tables and their Markdown;
+//! - [`table`]: `eval control`'s whole evaluation (every protocol over repeats), the rows of
+//!   the results tables and their Markdown;
 //! - [`figures`]: the paper's Figure 6 (error and FID against time) and convergence curves;
 //! - [`bench`]: timings of generation and its parts at a model size, with random weights.
 

@@ -1,14 +1,16 @@
-//! Result tables: the rows of `eval control` (a protocol, a method, its figures averaged over
-//! repeats with their 95 % intervals) and their Markdown layout, that of the paper's appendix
-//! tables 7, 10 and 11.
+//! Result tables: `eval control`'s evaluation of every protocol over repeats ([`evaluate`]),
+//! its rows (a protocol, a method, its figures averaged over the repeats with their 95 %
+//! intervals) and their Markdown layout, that of the paper's appendix tables 7, 10 and 11.
 
 use maskcontrol_control::OptimizationConfig;
+use maskcontrol_data::humanml3d::{Dataset, Split};
 use maskcontrol_metrics::text_motion::MeanInterval;
 use maskcontrol_mmm::generate::GenerationConfig;
+use maskcontrol_pipeline::Generator;
 use serde::{Deserialize, Serialize};
 
-use crate::control::{Protocol, Summary};
-use crate::text_motion::TextMotionScores;
+use crate::control::{cases, run, Density, Protocol, Report, Summary};
+use crate::text_motion::{Evaluator, TextMotionScores};
 use crate::{HarnessError, Result};
 
 /// One row of the results table: the keys scripts read (means over the repeats), and with
@@ -172,6 +174,104 @@ pub fn control_row_name(regularized: bool, config: &OptimizationConfig, steps: u
         (false, _) => preset.to_string(),
     };
     what + &polish_suffix(config) + &steps_suffix(steps)
+}
+
+/// What `eval control` runs: every protocol, `repeats` times, on the same clips of a split.
+#[derive(Clone, Debug)]
+pub struct Settings {
+    pub protocols: Vec<Protocol>,
+    pub densities: Vec<Density>,
+    pub split: Split,
+    /// Clips per protocol: the first usable ones of a fixed shuffle of the split.
+    pub clips: usize,
+    /// Seed of the target draws; clip k is generated with seed + k, repeat r adds 1000 r.
+    pub seed: u64,
+    pub repeats: u64,
+    pub generation: GenerationConfig,
+    pub optimization: OptimizationConfig,
+    /// Through the model folder's Logits Regularizer (when it has one).
+    pub regularize: bool,
+    /// Also the base alone, as the reference row.
+    pub with_base: bool,
+}
+
+/// What an evaluation tells its caller as it goes, for progress bars and printed rows.
+pub enum Event<'a> {
+    /// A protocol's repeat begins: at most this many optimisation iterations follow.
+    Run { protocol: Protocol, repeat: u64, planned_iterations: u64 },
+    /// Optimisation iterations just ran.
+    Iterations(u64),
+    /// A row of a repeat (`repeat` is `None` when there is only one).
+    Row { protocol: Protocol, clips: usize, name: &'a str, repeat: Option<u64>, summary: &'a Summary },
+    /// The ground truth against shifted captions (a negative control).
+    ShuffledCaptions { protocol: Protocol, clips: usize, repeat: Option<u64>, scores: &'a TextMotionScores },
+}
+
+/// The rows of every protocol (means over the repeats) and the full report of each run, as
+/// `eval control --json` writes them.
+#[derive(Clone, Debug, Serialize)]
+pub struct Evaluation {
+    pub rows: Vec<Row>,
+    pub generation: GenerationConfig,
+    pub reports: Vec<Report>,
+}
+
+/// Run `settings` with `generator` on `dataset`: per protocol and repeat, the model's control
+/// (the controlled row), the base alone and, with an evaluator, the ground truth.
+pub fn evaluate(
+    generator: &Generator,
+    dataset: &Dataset,
+    evaluator: Option<&Evaluator>,
+    settings: &Settings,
+    observe: &mut dyn FnMut(Event),
+) -> Result<Evaluation> {
+    let control_name = control_row_name(settings.regularize, &settings.optimization, settings.generation.steps);
+    let base_name = format!("base{}", steps_suffix(settings.generation.steps));
+    let (mut reports, mut rows) = (Vec::new(), Vec::new());
+    for &protocol in &settings.protocols {
+        // Row name -> its summary in each repeat, in the order the rows first appear.
+        let mut by_row: Vec<(String, Vec<Summary>)> = Vec::new();
+        let mut clips = 0;
+        for r in 0..settings.repeats {
+            let seed = settings.seed + 1000 * r;
+            let cases = cases(dataset, settings.split, settings.clips, protocol, &settings.densities, seed, generator)?;
+            clips = cases.len();
+            let batches = cases.len().div_ceil(32) as u64;
+            let planned_iterations = batches * settings.optimization.planned_iterations(settings.generation.steps);
+            observe(Event::Run { protocol, repeat: r, planned_iterations });
+            let report = run(
+                generator,
+                protocol,
+                cases,
+                seed,
+                &settings.generation,
+                &settings.optimization,
+                settings.regularize,
+                settings.with_base,
+                evaluator,
+                &mut |n| observe(Event::Iterations(n)),
+            )?;
+            let repeat = (settings.repeats > 1).then_some(r);
+            let named = [
+                ("ground truth", report.ground_truth_summary.as_ref()),
+                (control_name.as_str(), Some(&report.controlled_summary)),
+                (base_name.as_str(), report.base_summary.as_ref()),
+            ];
+            for (name, summary) in named.into_iter().filter_map(|(n, s)| s.map(|s| (n, s))) {
+                observe(Event::Row { protocol, clips, name, repeat, summary });
+                match by_row.iter_mut().find(|(n, _)| n == name) {
+                    Some((_, list)) => list.push(summary.clone()),
+                    None => by_row.push((name.to_string(), vec![summary.clone()])),
+                }
+            }
+            if let Some(scores) = &report.shuffled_ground_truth {
+                observe(Event::ShuffledCaptions { protocol, clips, repeat, scores });
+            }
+            reports.push(report);
+        }
+        rows.extend(by_row.iter().map(|(name, list)| Row::new(protocol, clips, name, list)));
+    }
+    Ok(Evaluation { rows, generation: settings.generation.clone(), reports })
 }
 
 #[cfg(test)]
