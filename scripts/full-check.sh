@@ -28,7 +28,7 @@ done
 
 scripts/setup.sh
 # The dev profile, as `cargo run` and `cargo test` build it: no second build of the tree.
-cargo build --bin maskcontrol -p maskcontrol -p maskcontrol-fuzz
+cargo build --bins -p maskcontrol -p maskcontrol-fuzz
 bin=target/debug/maskcontrol
 
 fuzz() {
