@@ -55,14 +55,16 @@ evaluations() {
   work="$(mktemp -d)"
   "$bin" vq eval --model models/cpu-tokenizer --data "$data" --split test --json "$work/vq.json"
   check_json 'm = r["mpjpe_mm"]
-print(f"tokenizer: {r[\"motions\"]} test motions, global MPJPE {m:.2f} mm")
+n = r["motions"]
+print(f"tokenizer: {n} test motions, global MPJPE {m:.2f} mm")
 sys.exit(0 if m <= 50 else "the committed tokenizer is beyond 50 mm")' "$work/vq.json"
   "$bin" eval text-motion --data "$data" --split test --json "$work/text-motion.json"
-  check_json 'g, s, m = r["ground_truth"], r["shuffled_captions"], r["mean_motion"]
-print(f"evaluator: R-precision top-3 {g[\"r_precision_top3\"]:.3f} (shuffled {s[\"r_precision_top3\"]:.3f}, mean pose {m[\"r_precision_top3\"]:.3f})")
-sys.exit(0 if g["r_precision_top3"] > 0.8 and s["r_precision_top3"] < 0.2 and m["r_precision_top3"] < 0.3 else "the evaluator no longer tells the ground truth from its negative controls")' "$work/text-motion.json"
+  check_json 'g, s, m = (r[k]["r_precision_top3"] for k in ("ground_truth", "shuffled_captions", "mean_motion"))
+print(f"evaluator: R-precision top-3 {g:.3f} (shuffled {s:.3f}, mean pose {m:.3f})")
+sys.exit(0 if g > 0.8 and s < 0.2 and m < 0.3 else "the evaluator no longer tells the ground truth from its negative controls")' "$work/text-motion.json"
   "$bin" eval control --data "$data" --split test --clips 200 --protocol paper --preset accurate --no-base --json "$work/accurate.json"
-  check_json 'bad = [f"{x[\"protocol\"]} {x[\"name\"]}: Traj. {x[\"traj_err_50cm\"]}, Loc. {x[\"loc_err_50cm\"]}, Avg. {x[\"avg_err_m\"]:.5f} m" for x in r["rows"]
+  check_json 'line = "{protocol} {name}: Traj. {traj_err_50cm}, Loc. {loc_err_50cm}, Avg. {avg_err_m:.5f} m"
+bad = [line.format(**x) for x in r["rows"]
        if x["name"] != "ground truth" and not (x["traj_err_50cm"] == 0 and x["loc_err_50cm"] == 0 and x["avg_err_m"] < 1e-3)]
 print("accurate: every protocol within 1 mm" if not bad else "\n".join(bad))
 sys.exit("accurate missed its targets" if bad else 0)' "$work/accurate.json"
