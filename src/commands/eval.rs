@@ -9,6 +9,7 @@ use maskcontrol_harness::text_motion::{self, Evaluator, TextMotionScores};
 use maskcontrol_harness::{figures, table, text_checks};
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_pipeline::Generator;
+use maskcontrol_regularizer::{ControlGuidance, RegularizerSettings};
 
 use crate::backend::{self, Backend};
 use crate::commands::sampling::{OptimizationArgs, SamplerArgs};
@@ -56,6 +57,19 @@ pub struct ControlArgs {
     /// against updates, a panel per protocol; `plot convergence` draws several runs together).
     #[arg(long)]
     plot: Option<PathBuf>,
+    /// Also write, per unmasking step, the mean target error of the joints decoded from that
+    /// step's logits and their mean top probability, for the controlled row and the base (JSON;
+    /// a decoder pass per step).
+    #[arg(long)]
+    trace: Option<PathBuf>,
+    /// Where classifier-free guidance puts the Logits Regularizer: in both passes (the
+    /// reference's), in the conditional one only, or its conditional change added once.
+    #[arg(long, value_enum, default_value_t = ControlGuidance::Both)]
+    control_guidance: ControlGuidance,
+    /// The regularizer's current estimate reads the padding as masked (the codebook mean, as its
+    /// training feeds it) instead of decoding the padding's logits.
+    #[arg(long)]
+    masked_pads: bool,
 }
 
 /// What every evaluation reads and writes.
@@ -184,6 +198,9 @@ fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> 
         "--plot draws the final-latent convergence curves, and this schedule has no final-latent iterations"
     );
     let (model, dataset, generator) = load(&io, backend)?;
+    let generator = generator
+        .with_step_trace(a.trace.is_some())
+        .with_regularizer_settings(RegularizerSettings { guidance: a.control_guidance, masked_pads: a.masked_pads });
     let regularize = generator.regularizer_joints().is_some() && !a.no_regularizer;
     if !regularize && optimization.is_off() {
         anyhow::bail!(
@@ -237,11 +254,32 @@ fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> 
     if let Some(path) = &a.markdown {
         maskcontrol_data::fsutil::write_text_atomic(path, &table::markdown_table(&evaluation.rows))?;
     }
+    if let Some(path) = &a.trace {
+        write_trace(path, &evaluation)?;
+    }
     let doc = serde_json::to_value(&evaluation)?;
     if let Some(path) = &a.plot {
         super::plot::write_convergence(path, &figures::curves_of(path, &doc)?)?;
     }
     write_json(&io, &doc)
+}
+
+/// `--trace`: each protocol's (and repeat's) per-step means, also printed.
+fn write_trace(path: &std::path::Path, evaluation: &table::Evaluation) -> Result<()> {
+    let mut runs = Vec::new();
+    for r in &evaluation.reports {
+        let Some(t) = &r.step_trace else { continue };
+        println!("{:?} (seed {}), per unmasking step: mean target error (m) / mean top probability", r.protocol, r.seed);
+        for (i, (e, p)) in t.controlled.mean_target_m.iter().zip(&t.controlled.top_probability).enumerate() {
+            let base =
+                t.base.as_ref().map_or(String::new(), |b| format!("   base {:.4} / {:.4}", b.mean_target_m[i], b.top_probability[i]));
+            println!("  step {i:>2}: controlled {e:.4} / {p:.4}{base}");
+        }
+        runs.push(serde_json::json!({"protocol": r.protocol, "seed": r.seed, "controlled": t.controlled, "base": t.base}));
+    }
+    let doc = serde_json::json!({"generation": evaluation.generation, "runs": runs});
+    maskcontrol_data::fsutil::write_text_atomic(path, &serde_json::to_string_pretty(&doc)?)?;
+    Ok(())
 }
 
 fn print_row(p: Protocol, clips: usize, name: &str, s: &Summary) {

@@ -8,7 +8,7 @@ use burn::prelude::*;
 use burn::tensor::TensorData;
 use maskcontrol_mmm::masking::{cross_entropy, LossTokens};
 use maskcontrol_mmm::noise::{categorical, softmax};
-use maskcontrol_mmm::{MaskTransformer, MaskTransformerConfig};
+use maskcontrol_mmm::{MaskTransformer, MaskTransformerConfig, SampleRngs};
 use maskcontrol_motion::tensor::recover_from_ric;
 use maskcontrol_motion::ControlTargets;
 use maskcontrol_motion::FEATURE_DIM;
@@ -37,6 +37,30 @@ pub struct RegularizerLoss {
     /// Weight of the L1 control loss through the differentiable expectation ("Motion
     /// Consistency Loss").
     pub ctrl: f64,
+    /// How the control loss decodes the logits (issue 37, hypothesis 1).
+    #[serde(default)]
+    pub decode: ControlDecode,
+    /// Of the straight-through Gumbel softmax's backward pass.
+    #[serde(default = "one")]
+    pub temperature: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// [`RegularizerLoss::decode`].
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ControlDecode {
+    /// The reference's: the expectation `softmax(logits) @ codebook` at temperature 1, no
+    /// noise. A flat mixture whose expectation lands on the target lowers it as much as a sharp
+    /// prediction does, though the codes sampled from it do not land there.
+    #[default]
+    Expectation,
+    /// One code per position drawn by Gumbel-max, as the sampler commits it, with the Gumbel
+    /// softmax's gradient (straight-through): the loss of what sampling would give.
+    StraightThrough,
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
@@ -169,7 +193,15 @@ impl RegularizerTask {
         let input = self.own_some(frozen, branch, (input, &padding, &text), &targets, &mut || rng.random::<f64>())?;
         let signal = control_signal(&targets, current_from_ids(des, input.clone()), &self.model_config.joints);
         let logits = branch.logits(base, base.embed_ids(input), text, padding.clone(), signal);
-        let joints = des.joints_of_logits(logits.clone(), None, &padding, 1.0, None);
+        let joints = match self.config.loss.decode {
+            ControlDecode::Expectation => des.joints_of_logits(logits.clone(), None, &padding, 1.0, None),
+            ControlDecode::StraightThrough => {
+                let [b, n, c] = logits.dims();
+                let seeds: Vec<u64> = (0..b).map(|_| rng.random::<u64>()).collect();
+                let gumbel = SampleRngs::new(&seeds).gumbel_tensor(n, c, device);
+                des.joints(des.straight_through_latent(logits.clone(), &padding, self.config.loss.temperature, gumbel))
+            }
+        };
         let l1 = control_l1(joints, &targets);
         let (ce, accuracy) = cross_entropy(logits, labels);
         Ok((ce, accuracy, l1, targets))
@@ -349,12 +381,14 @@ mod tests {
         for (name, text) in [
             ("regularizer.toml", include_str!("../../configs/cpu/regularizer.toml")),
             ("regularizer-text-free.toml", include_str!("../../configs/cpu/regularizer-text-free.toml")),
+            ("regularizer-straight-through.toml", include_str!("../../configs/cpu/regularizer-straight-through.toml")),
             ("regularizer-pelvis-own.toml", include_str!("../../configs/cpu/regularizer-pelvis-own.toml")),
             ("regularizer-pelvis-synthetic.toml", include_str!("../../configs/cpu/regularizer-pelvis-synthetic.toml")),
             ("paper/regularizer.toml", include_str!("../../configs/paper/regularizer.toml")),
         ] {
             let c = RegularizerTrainConfig::parse(text, name).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert_eq!(c.control.own_visible > 0.0, name.contains("own"), "{name}");
+            assert_eq!(c.loss.decode == ControlDecode::StraightThrough, name.contains("straight"), "{name}");
         }
     }
 

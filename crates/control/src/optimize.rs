@@ -11,7 +11,7 @@ use maskcontrol_rvq::DifferentiableExpectation;
 
 use crate::lbfgs::minimize_lbfgs;
 use crate::objective::{host, Objective};
-use crate::stage::{met, ErrorTrace, Evaluated, Progress, StageReport};
+use crate::stage::{met, ErrorTrace, Evaluated, Progress, StageReport, StepTrace};
 use crate::{AdamSettings, OptimizationConfig};
 
 fn adamw(s: &AdamSettings) -> burn::optim::AdamW {
@@ -122,11 +122,31 @@ pub struct LogitsOptimization<'a> {
     pub progress: Progress<'a>,
     /// One per step, filled as the loop runs.
     pub reports: Vec<StageReport>,
+    /// One per sample when asked for (a decoder pass per step): what each step's logits give.
+    pub step_traces: Option<Vec<StepTrace>>,
+}
+
+impl LogitsOptimization<'_> {
+    /// Append what `logits` `[b, n, codes]` give to each sample's step trace.
+    fn observe(&mut self, state: &StepState, logits: &Tensor<3>) {
+        let Some(traces) = self.step_traces.as_mut() else { return };
+        let [b, n, _] = logits.dims();
+        let padding = padding_mask(state.token_lens, n, &logits.device());
+        let joints = self.des.joints_of_logits(logits.clone(), None, &padding, 1.0, None);
+        let terms = self.objective.evaluate(joints).terms;
+        let top = host(burn::tensor::activation::softmax(logits.clone(), 2).max_dim(2).reshape([b, n]));
+        for (k, trace) in traces.iter_mut().enumerate() {
+            let len = state.token_lens[k];
+            trace.mean_target_m.push(terms[k].mean_target_m as f32);
+            trace.top_probability.push(top[k * n..k * n + len].iter().sum::<f32>() / len as f32);
+        }
+    }
 }
 
 impl StepHook for LogitsOptimization<'_> {
     fn on_step(&mut self, state: &StepState, logits: Tensor<3>) -> Tensor<3> {
         if self.config.step_iters == 0 {
+            self.observe(state, &logits);
             return logits;
         }
         let [_, n, c] = logits.dims();
@@ -149,6 +169,7 @@ impl StepHook for LogitsOptimization<'_> {
         };
         let (optimised, report) = minimize(logits, self.config.step_iters, &self.config, objective, pass, self.progress);
         self.reports.push(report);
+        self.observe(state, &optimised);
         optimised
     }
 }
@@ -378,8 +399,15 @@ mod tests {
         let objective = reference(targets(1, frames, &[(0, 16, wrist, goal)], &device), vec![frames]);
         let config = OptimizationConfig { step_iters: 50, tolerance: None, ..OptimizationConfig::preset(Preset::PaperAccurate) };
         let mut progress = |_| {};
-        let mut hook =
-            LogitsOptimization { des: &des, objective: &objective, config, seeds: vec![7], progress: &mut progress, reports: vec![] };
+        let mut hook = LogitsOptimization {
+            des: &des,
+            objective: &objective,
+            config,
+            seeds: vec![7],
+            progress: &mut progress,
+            reports: vec![],
+            step_traces: None,
+        };
         let logits = Tensor::<3>::random([1, n, c], Distribution::Normal(0.0, 1.0), &device);
         let is_mask = padding_mask(&[n], n, &device);
         let state = StepState { step: 0, steps: 10, token_lens: &[n], is_mask: &is_mask };

@@ -45,6 +45,16 @@ impl ErrorTrace {
     }
 }
 
+/// One sample's state after each unmasking step (issue 37's `--trace`): the mean target
+/// distance of the joints decoded from the step's logits alone (the base layer's expectation,
+/// as the regularizer's P reads them; no residual codes) and the mean top probability of
+/// those logits over the sample's tokens (the paper's appendix A.10, Fig. 11).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct StepTrace {
+    pub mean_target_m: Vec<f32>,
+    pub top_probability: Vec<f32>,
+}
+
 /// Whether a sample has met its goals: every target within `tolerance` and no penalty left.
 pub(crate) fn met(terms: &TermValues, tolerance: Option<f64>) -> bool {
     tolerance.is_some_and(|tol| terms.worst_target_m <= tol && terms.obstacles <= 1e-7 && terms.floor <= 1e-7)

@@ -10,7 +10,9 @@ use std::time::Instant;
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
-use maskcontrol_control::{optimize_latent, polish_features, ErrorTrace, LogitsOptimization, Objective, OptimizationConfig, StageReport};
+use maskcontrol_control::{
+    optimize_latent, polish_features, ErrorTrace, LogitsOptimization, Objective, OptimizationConfig, StageReport, StepTrace,
+};
 use maskcontrol_mmm::generate::{
     generate_residual, padding_mask, unmask, BaseOutput, GenerationConfig, MaskedModel, NoHook, Sampling, StepHook,
 };
@@ -18,7 +20,7 @@ use maskcontrol_mmm::{MaskTransformer, ResidualTransformer, SampleRngs};
 use maskcontrol_motion::tensor::recover_from_ric;
 use maskcontrol_motion::ControlTargets;
 use maskcontrol_motion::{recover_from_ric as recover_from_ric_host, Features, Joints, FEATURE_DIM, NUM_JOINTS};
-use maskcontrol_regularizer::{ControlBranch, LogitsRegularizer, Regularized};
+use maskcontrol_regularizer::{ControlBranch, LogitsRegularizer, Regularized, RegularizerSettings};
 use maskcontrol_rvq::{DifferentiableExpectation, RvqVae};
 
 use crate::control_file::ControlInput;
@@ -48,6 +50,8 @@ pub struct ControlledMotion {
     pub report: ControlReport,
     /// The target errors along the final optimisation (empty when it is off).
     pub final_trace: ErrorTrace,
+    /// What each unmasking step's logits gave (empty unless [`Generator::with_step_trace`]).
+    pub step_trace: StepTrace,
 }
 
 /// Requests per forward pass: they do not influence each other, this only bounds memory.
@@ -74,6 +78,8 @@ pub struct Generator {
     encoder: TextEncoder,
     lengths: LengthRule,
     device: Device,
+    regularizer_settings: RegularizerSettings,
+    trace_steps: bool,
 }
 
 impl Generator {
@@ -122,13 +128,36 @@ impl Generator {
             mmm,
             encoder,
             device: device.clone(),
+            regularizer_settings: RegularizerSettings::default(),
+            trace_steps: false,
         }
+    }
+
+    /// How the Logits Regularizer reads its inputs (the reference's by default).
+    pub fn with_regularizer_settings(mut self, settings: RegularizerSettings) -> Self {
+        self.regularizer_settings = settings;
+        self
+    }
+
+    /// Record what every unmasking step's logits give in each [`ControlledMotion::step_trace`]
+    /// (a decoder pass per step).
+    pub fn with_step_trace(mut self, on: bool) -> Self {
+        self.trace_steps = on;
+        self
     }
 
     /// The Logits Regularizer bound to `targets` (`None` without one), as the unmasking loop
     /// runs it.
     pub fn regularized<'a>(&'a self, targets: &'a ControlTargets) -> Option<Regularized<'a>> {
-        self.regularizer.as_ref().map(|(model, joints)| Regularized { model, des: &self.decode, targets, joints, temperature: 1.0 })
+        let settings = self.regularizer_settings;
+        self.regularizer.as_ref().map(|(model, joints)| Regularized {
+            model,
+            des: &self.decode,
+            targets,
+            joints,
+            temperature: 1.0,
+            settings,
+        })
     }
 
     pub fn residual(&self) -> Option<&ResidualTransformer> {
@@ -181,12 +210,14 @@ impl Generator {
                 seeds: chunk.iter().map(|r| r.seed).collect(),
                 progress: &mut *progress,
                 reports: vec![],
+                step_traces: self.trace_steps.then(|| vec![StepTrace::default(); chunk.len()]),
             };
             let latent = match self.regularized(&objective.targets).filter(|_| regularize) {
                 Some(regularized) => self.chunk_latent(&regularized, &mut hook, chunk, config)?,
                 None => self.chunk_latent(&self.mmm, &mut hook, chunk, config)?,
             };
             let steps = std::mem::take(&mut hook.reports);
+            let mut step_traces = hook.step_traces.take().unwrap_or_default().into_iter();
             drop(hook);
             // f64's `sum` of no steps is -0.0, which the report printed as such.
             let step_seconds = if steps.is_empty() { 0.0 } else { steps.iter().map(|r| r.seconds).sum() };
@@ -229,7 +260,13 @@ impl Generator {
                 };
                 let joints = in_frame_of(recover_from_ric_host(&features), offsets[first + k]);
                 let report = ControlReport::new(&controls[first + k], &joints, optimization, run);
-                out.push(ControlledMotion { features, joints, report, final_trace: last.traces.get(k).cloned().unwrap_or_default() });
+                out.push(ControlledMotion {
+                    features,
+                    joints,
+                    report,
+                    final_trace: last.traces.get(k).cloned().unwrap_or_default(),
+                    step_trace: step_traces.next().unwrap_or_default(),
+                });
             }
         }
         Ok(out)

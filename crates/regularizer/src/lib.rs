@@ -29,5 +29,5 @@ pub mod signal;
 pub use branch::ControlBranch;
 pub use config::LogitsRegularizerConfig;
 pub use masks::ControlMode;
-pub use model::{LogitsRegularizer, Regularized};
+pub use model::{ControlGuidance, LogitsRegularizer, Regularized, RegularizerSettings};
 pub use signal::{control_signal, CONTROL_JOINTS};

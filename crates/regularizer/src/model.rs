@@ -44,6 +44,58 @@ impl LogitsRegularizer {
             self.forward(rep3(&embeddings), text, Tensor::cat(vec![padding.clone(); times], 0), rep3(&signal))
         })
     }
+
+    /// Guided logits with the branch where `guidance` puts it ([`ControlGuidance`]).
+    pub fn forward_guided_as(
+        &self,
+        guidance: ControlGuidance,
+        embeddings: Tensor<3>,
+        text: Tensor<2>,
+        padding: Tensor<2, Bool>,
+        signal: Tensor<3>,
+        scale: f64,
+    ) -> Tensor<3> {
+        if guidance == ControlGuidance::Both || scale == 1.0 {
+            return self.forward_guided(embeddings, text, padding, signal, scale);
+        }
+        let null = text.zeros_like();
+        let steered = self.forward(embeddings.clone(), text.clone(), padding.clone(), signal);
+        let uncond = self.base.forward_embeddings(embeddings.clone(), null, padding.clone());
+        match guidance {
+            ControlGuidance::Conditional => uncond.clone() + (steered - uncond) * scale,
+            _ => {
+                let cond = self.base.forward_embeddings(embeddings, text, padding);
+                uncond.clone() + (cond.clone() - uncond) * scale + (steered - cond)
+            }
+        }
+    }
+}
+
+/// Where classifier-free guidance puts the branch (issue 37, hypothesis 4). With the signal in
+/// both passes the guided change is `s Δc - (s - 1) Δu`, and `Δu`, the branch under the null
+/// text, is never trained (the copy trains on captioned samples only).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "snake_case")]
+pub enum ControlGuidance {
+    /// The reference's: the signal in both passes, `u_r + s (c_r - u_r)`.
+    #[default]
+    Both,
+    /// The branch in the conditional pass only: `u + s (c_r - u)`.
+    Conditional,
+    /// The base's guided logits plus the branch's change of the conditional pass, taken once:
+    /// `u + s (c - u) + (c_r - c)`.
+    Once,
+}
+
+/// How a [`Regularized`] model reads its inputs at generation: the experiments of issue 37
+/// that need no retraining (the defaults are the reference's).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RegularizerSettings {
+    pub guidance: ControlGuidance,
+    /// P at the padding positions: the codebook mean, as training feeds it (hypothesis 5),
+    /// instead of the expectation of their logits.
+    pub masked_pads: bool,
 }
 
 /// A regularizer bound to one request's targets, for the unmasking loop: each step decodes the
@@ -56,6 +108,7 @@ pub struct Regularized<'a> {
     pub joints: &'a [usize],
     /// Of the softmax that turns the previous logits into P (reference: 1).
     pub temperature: f64,
+    pub settings: RegularizerSettings,
 }
 
 impl MaskedModel for Regularized<'_> {
@@ -64,9 +117,14 @@ impl MaskedModel for Regularized<'_> {
     }
 
     fn guided_logits(&self, input: &StepInput) -> Tensor<3> {
-        let current = current_from_logits(self.des, input.previous_logits, input.is_mask, self.temperature);
+        let unknown = match self.settings.masked_pads {
+            true => input.is_mask.clone().bool_or(input.padding.clone()),
+            false => input.is_mask.clone(),
+        };
+        let current = current_from_logits(self.des, input.previous_logits, &unknown, self.temperature);
         let signal = control_signal(self.targets, current, self.joints);
-        self.model.forward_guided(input.embeddings.clone(), input.text.clone(), input.padding.clone(), signal, input.cond_scale)
+        let (embeddings, text, padding) = (input.embeddings.clone(), input.text.clone(), input.padding.clone());
+        self.model.forward_guided_as(self.settings.guidance, embeddings, text, padding, signal, input.cond_scale)
     }
 }
 
@@ -134,12 +192,23 @@ mod tests {
             assert!(signal.clone().abs().max().into_scalar::<f32>() > 0.0);
             let reg = model.forward(emb.clone(), text.clone(), padding.clone(), signal.clone());
             assert!(max_diff(reg, plain.clone()) <= 1e-5);
-            let reg_guided = model.forward_guided(emb.clone(), text.clone(), padding.clone(), signal, 4.0);
+            let reg_guided = model.forward_guided(emb.clone(), text.clone(), padding.clone(), signal.clone(), 4.0);
             assert!(max_diff(reg_guided, plain_guided.clone()) <= 1e-5);
+            for guidance in [ControlGuidance::Conditional, ControlGuidance::Once] {
+                let g = model.forward_guided_as(guidance, emb.clone(), text.clone(), padding.clone(), signal.clone(), 4.0);
+                assert!(max_diff(g, plain_guided.clone()) <= 1e-5, "{guidance:?}");
+            }
         }
         // The whole sampler: the same ids and logits with and without the branch.
         let targets = random_targets(b, 4 * n, 0.2, 1.0, &device);
-        let regularized = Regularized { model: &model, des: &des, targets: &targets, joints: &config.joints, temperature: 1.0 };
+        let regularized = Regularized {
+            model: &model,
+            des: &des,
+            targets: &targets,
+            joints: &config.joints,
+            temperature: 1.0,
+            settings: RegularizerSettings::default(),
+        };
         let lens = [8, 5, 2];
         let generation = GenerationConfig::default();
         let a = unmask(&model.base, text.clone(), &lens, n, &generation, &mut SampleRngs::new(&[1, 2, 3]), &mut NoHook);

@@ -135,6 +135,20 @@ impl DifferentiableExpectation {
         zero_padding(e, padding)
     }
 
+    /// The latent `[b, n, code_dim]` of one hard code per position, the Gumbel-max sample of
+    /// `logits + gumbel` (a draw from `softmax(logits)`, the code the sampler commits), with
+    /// the gradient of the Gumbel softmax `softmax((logits + gumbel) / temperature)`: the
+    /// straight-through estimator. Zero where `padding` is true.
+    pub fn straight_through_latent(&self, logits: Tensor<3>, padding: &Tensor<2, Bool>, temperature: f64, gumbel: Tensor<3>) -> Tensor<3> {
+        let [b, n, c] = logits.dims();
+        let soft = softmax((logits + gumbel.detach()) / temperature.max(1e-8), 2);
+        let hard = soft.clone().equal(soft.clone().max_dim(2).expand([b, n, c])).float().detach();
+        let sample = hard - soft.clone().detach() + soft;
+        let codebook = self.vq.codebook(0);
+        let d = codebook.dims()[1];
+        zero_padding(sample.reshape([b * n, c]).matmul(codebook).reshape([b, n, d]), padding)
+    }
+
     /// Normalised features `[b, 4 n, 263]` of a latent `[b, n, code_dim]` (the decoder alone).
     pub fn features(&self, latent: Tensor<3>) -> Tensor<3> {
         self.vq.decode_latent(latent)
@@ -260,6 +274,35 @@ mod tests {
             let diff = (ours - reference).abs().max().into_scalar::<f32>();
             assert!(scale > 0.0 && diff <= 1e-4 * scale, "width {}: gradients differ by {diff} (largest {scale})", config.width);
         }
+    }
+
+    #[test]
+    fn the_straight_through_latent_is_the_sampled_code_with_the_soft_gradient() {
+        let device = Device::flex();
+        device.seed(5);
+        let config = RvqVaeConfig::tiny();
+        let x = Tensor::<3>::random([2, 32, 263], Distribution::Normal(0.0, 1.0), &device);
+        let vq = config.init(&device).initialize_codebooks(x).valid();
+        let des = DifferentiableExpectation::new(vq.clone(), &normalizer(), &device);
+        let (b, n, c, d) = (2, 5, config.num_codes, config.code_dim);
+        let logits = Tensor::<3>::random([b, n, c], Distribution::Normal(0.0, 2.0), &device);
+        let gumbel = Tensor::<3>::random([b, n, c], Distribution::Normal(0.0, 1.0), &device);
+        let padding = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; b * n], [b, n]), &device);
+        let weights = Tensor::<3>::random([b, n, d], Distribution::Normal(0.0, 1.0), &device).autodiff();
+
+        let leaf = logits.clone().autodiff().require_grad();
+        let latent = des.straight_through_latent(leaf.clone(), &padding, 0.5, gumbel.clone().autodiff());
+        let sampled = (logits.clone() + gumbel.clone()).argmax(2).reshape([b, n]);
+        let diff = (latent.clone().inner() - des.code_latent(&[sampled], 0)).abs().max().into_scalar::<f32>();
+        assert!(diff < 1e-6, "forward: the Gumbel-max code's vector ({diff})");
+        let ours = leaf.grad(&(latent * weights.clone()).sum().backward()).unwrap();
+
+        let leaf = logits.autodiff().require_grad();
+        let soft = softmax((leaf.clone() + gumbel.autodiff()) / 0.5, 2).reshape([b * n, c]).matmul(vq.codebook(0)).reshape([b, n, d]);
+        let reference = leaf.grad(&(soft * weights).sum().backward()).unwrap();
+        let scale = reference.clone().abs().max().into_scalar::<f32>();
+        let diff = (ours - reference).abs().max().into_scalar::<f32>();
+        assert!(scale > 0.0 && diff <= 1e-5 * scale.max(1.0), "backward: the Gumbel softmax's gradient ({diff}, largest {scale})");
     }
 
     /// `ids` `[b, n, q]` as layers 1..=q of a stack whose layer 0 is dropped (-1).

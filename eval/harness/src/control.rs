@@ -7,7 +7,7 @@
 //! truth, R-precision, matching score, diversity), and the ground truth itself is a row, with
 //! a negative control: the ground truth against shuffled captions.
 
-use maskcontrol_control::{ErrorTrace, OptimizationConfig};
+use maskcontrol_control::{ErrorTrace, OptimizationConfig, StepTrace};
 use maskcontrol_data::humanml3d::{Dataset, Split};
 use maskcontrol_metrics::control::{control_errors, foot_skating_ratio, Averaging, ControlErrors};
 use maskcontrol_mmm::generate::GenerationConfig;
@@ -116,6 +116,14 @@ pub enum Density {
 pub const DENSITIES: [Density; 5] = [Density::Frames(1), Density::Frames(2), Density::Frames(5), Density::Share(0.25), Density::Share(1.0)];
 
 impl Density {
+    /// As the command line and the tables write it: `1`, `25%`.
+    pub fn label(self) -> String {
+        match self {
+            Density::Frames(n) => n.to_string(),
+            Density::Share(s) => format!("{}%", (s * 100.0).round()),
+        }
+    }
+
     /// `mixed` ([`DENSITIES`]), or a comma-separated list of frame counts and percentages
     /// (`1`, `25%`).
     pub fn parse_list(list: &str) -> Result<Vec<Self>, String> {
@@ -179,6 +187,37 @@ pub struct Summary {
     pub seconds_per_sample: f64,
     /// With an evaluator in the model folder.
     pub text_motion: Option<TextMotionScores>,
+    /// The control errors of the cases at each density, in the order the densities first appear.
+    pub per_density: Vec<DensityErrors>,
+}
+
+/// The cases of one density in a [`Summary`].
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
+pub struct DensityErrors {
+    /// `1`, `2`, `5`, `25%`, `100%` ([`Density::label`]).
+    pub density: String,
+    pub cases: usize,
+    /// Mean over the cases of each case's mean control error (m).
+    pub control_error: f64,
+    /// The paper's Avg. Err. (per-frame averaging), as [`Summary::avg_err_m`].
+    pub avg_err_m: f64,
+}
+
+/// The mean per unmasking step over the cases of each [`StepTrace`] field, for one row.
+#[derive(Clone, Debug, Serialize)]
+pub struct StepTraceMeans {
+    pub mean_target_m: Vec<f64>,
+    pub top_probability: Vec<f64>,
+}
+
+impl StepTraceMeans {
+    fn of(traces: &[StepTrace]) -> Option<Self> {
+        let steps = traces.first()?.mean_target_m.len();
+        let n = traces.len() as f64;
+        let mean =
+            |f: &dyn Fn(&StepTrace) -> &Vec<f32>| (0..steps).map(|i| traces.iter().map(|t| f64::from(f(t)[i])).sum::<f64>() / n).collect();
+        (steps > 0).then(|| Self { mean_target_m: mean(&|t| &t.mean_target_m), top_probability: mean(&|t| &t.top_probability) })
+    }
 }
 
 /// The controlled row's target errors against the number of final-latent updates, read off
@@ -237,6 +276,15 @@ pub struct Report {
     /// The clips' own motions against the captions shifted by one case (a negative control:
     /// R-precision at chance).
     pub shuffled_ground_truth: Option<TextMotionScores>,
+    /// Per unmasking step, with `--trace`: the controlled row's and the base's.
+    pub step_trace: Option<StepTraceRows>,
+}
+
+/// [`Report::step_trace`].
+#[derive(Clone, Debug, Serialize)]
+pub struct StepTraceRows {
+    pub controlled: StepTraceMeans,
+    pub base: Option<StepTraceMeans>,
 }
 
 /// `count` clips of `split` (the mirrored copies skipped, and those shorter than generation
@@ -319,10 +367,30 @@ pub fn errors(control: &ControlInput, joints: &Joints) -> Errors {
     }
 }
 
-fn summary(errors: &[Errors], text_motion: Option<TextMotionScores>) -> Summary {
+fn summary(cases: &[Case], errors: &[Errors], text_motion: Option<TextMotionScores>) -> Summary {
     let n = errors.len().max(1) as f64;
     let mean = |f: &dyn Fn(&Errors) -> f64| errors.iter().map(f).sum::<f64>() / n;
+    let mut densities: Vec<Density> = Vec::new();
+    for c in cases {
+        if !densities.contains(&c.density) {
+            densities.push(c.density);
+        }
+    }
+    let per_density = densities
+        .into_iter()
+        .map(|d| {
+            let of: Vec<&Errors> = cases.iter().zip(errors).filter(|(c, _)| c.density == d).map(|(_, e)| e).collect();
+            let mean = |f: &dyn Fn(&Errors) -> f64| of.iter().map(|e| f(e)).sum::<f64>() / of.len() as f64;
+            DensityErrors {
+                density: d.label(),
+                cases: of.len(),
+                control_error: mean(&|e| e.mean),
+                avg_err_m: mean(&|e| e.metrics_50cm.avg_err_m),
+            }
+        })
+        .collect();
     Summary {
+        per_density,
         control_error: mean(&|e| e.mean),
         missed_50cm: mean(&|e| f64::from(u8::from(e.worst > 0.5))),
         traj_err_50cm: mean(&|e| e.metrics_50cm.traj_err),
@@ -374,27 +442,31 @@ pub fn run(
         }
         None => None,
     };
-    type Measured = (Summary, Vec<Errors>, Vec<ErrorTrace>);
+    type Measured = (Summary, Vec<Errors>, Vec<ErrorTrace>, Option<StepTraceMeans>);
     let mut measure = |regularize: bool, optimization: &OptimizationConfig| -> Result<Measured> {
         let motions = generator.generate_controlled(&requests, &controls, config, regularize, optimization, &mut *progress)?;
         let traces = motions.iter().map(|m| m.final_trace.clone()).collect();
+        let steps: Vec<StepTrace> = motions.iter().map(|m| m.step_trace.clone()).collect();
         let features: Vec<Features> = motions.iter().map(|m| m.features.clone()).collect();
         let per_case: Vec<Errors> = motions
             .iter()
             .zip(&controls)
             .map(|(m, c)| Errors { iterations: m.report.iterations.total, seconds: m.report.seconds.total, ..errors(c, &m.joints) })
             .collect();
-        Ok((summary(&per_case, reference.as_ref().map(|r| r.scores(&features))), per_case, traces))
+        Ok((summary(&cases, &per_case, reference.as_ref().map(|r| r.scores(&features))), per_case, traces, StepTraceMeans::of(&steps)))
     };
-    let (controlled_summary, controlled, traces) = measure(regularize, optimization)?;
+    let (controlled_summary, controlled, traces, controlled_steps) = measure(regularize, optimization)?;
     let convergence = Convergence::of(&traces, optimization.final_iters);
-    let (base_summary, base) =
-        if with_base { measure(false, &OptimizationConfig::off()).map(|(s, e, _)| (Some(s), Some(e)))? } else { (None, None) };
+    let (base_summary, base, base_steps) = match with_base {
+        true => measure(false, &OptimizationConfig::off()).map(|(s, e, _, t)| (Some(s), Some(e), t))?,
+        false => (None, None, None),
+    };
+    let step_trace = controlled_steps.map(|controlled| StepTraceRows { controlled, base: base_steps });
     let (ground_truth_summary, shuffled_ground_truth) = match &reference {
         Some(r) => {
             // The ground truth's embeddings are the reference's own: no second evaluator pass.
             let per_case: Vec<Errors> = cases.iter().map(|c| errors(&c.control, &recover_from_ric(&c.truth))).collect();
-            (Some(summary(&per_case, Some(scores(&r.truth, &r.text, &r.truth)))), Some(shuffled_captions(&r.truth, &r.text)))
+            (Some(summary(&cases, &per_case, Some(scores(&r.truth, &r.text, &r.truth)))), Some(shuffled_captions(&r.truth, &r.text)))
         }
         None => (None, None),
     };
@@ -407,8 +479,53 @@ pub fn run(
         base_summary,
         ground_truth_summary,
         shuffled_ground_truth,
+        step_trace,
         cases,
         controlled,
         base,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use maskcontrol_metrics::control::ControlErrors;
+
+    fn case(density: Density) -> Case {
+        Case {
+            clip: String::new(),
+            caption: String::new(),
+            frames: 40,
+            density,
+            joints: vec![0],
+            control: ControlInput::default(),
+            truth: Features { frames: vec![] },
+        }
+    }
+
+    fn errors(mean: f64) -> Errors {
+        let metrics_50cm = ControlErrors { traj_err: 0.0, loc_err: 0.0, avg_err_m: mean, max_err_m: mean };
+        Errors { mean, worst: mean, metrics_50cm, foot_skating_ratio: 0.0, iterations: 0, seconds: 0.0 }
+    }
+
+    #[test]
+    fn a_summary_breaks_the_errors_down_by_density() {
+        let cases: Vec<Case> = [Density::Frames(1), Density::Share(0.25), Density::Frames(1)].into_iter().map(case).collect();
+        let s = summary(&cases, &[errors(0.1), errors(0.4), errors(0.3)], None);
+        assert!((s.avg_err_m - 0.8 / 3.0).abs() < 1e-12);
+        let rows: Vec<(&str, usize, f64)> = s.per_density.iter().map(|d| (d.density.as_str(), d.cases, d.avg_err_m)).collect();
+        assert_eq!(rows.len(), 2);
+        assert_eq!((rows[0].0, rows[0].1), ("1", 2));
+        assert!((rows[0].2 - 0.2).abs() < 1e-12);
+        assert_eq!((rows[1].0, rows[1].1, rows[1].2), ("25%", 1, 0.4));
+    }
+
+    #[test]
+    fn step_trace_means_average_the_cases_at_each_step() {
+        let t = |e: [f32; 2], p: [f32; 2]| StepTrace { mean_target_m: e.to_vec(), top_probability: p.to_vec() };
+        let m = StepTraceMeans::of(&[t([1.0, 0.5], [0.2, 0.4]), t([3.0, 0.5], [0.4, 0.8])]).unwrap();
+        assert_eq!(m.mean_target_m, vec![2.0, 0.5]);
+        assert!((m.top_probability[0] - 0.3).abs() < 1e-6 && (m.top_probability[1] - 0.6).abs() < 1e-6);
+        assert!(StepTraceMeans::of(&[StepTrace::default()]).is_none(), "no steps traced: no means");
+    }
 }

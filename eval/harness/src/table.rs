@@ -9,7 +9,7 @@ use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_pipeline::Generator;
 use serde::{Deserialize, Serialize};
 
-use crate::control::{cases, run, Density, Protocol, Report, Summary};
+use crate::control::{cases, run, Density, DensityErrors, Protocol, Report, Summary};
 use crate::text_motion::{Evaluator, TextMotionScores};
 use crate::{HarnessError, Result};
 
@@ -33,6 +33,9 @@ pub struct Row {
     pub seconds_per_sample: f64,
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub ci95: Option<serde_json::Value>,
+    /// The control errors at each density, means over the repeats.
+    #[serde(skip_serializing_if = "Vec::is_empty", default)]
+    pub per_density: Vec<DensityErrors>,
 }
 
 impl Row {
@@ -56,7 +59,28 @@ impl Row {
             })
         });
         let mean = |m: Option<MeanInterval>| m.map(|m| m.mean);
+        let per_density = list
+            .first()
+            .map(|first| {
+                first
+                    .per_density
+                    .iter()
+                    .map(|d| {
+                        let same: Vec<&DensityErrors> =
+                            list.iter().filter_map(|s| s.per_density.iter().find(|e| e.density == d.density)).collect();
+                        let k = same.len() as f64;
+                        DensityErrors {
+                            density: d.density.clone(),
+                            cases: same.iter().map(|e| e.cases).sum::<usize>() / same.len(),
+                            control_error: same.iter().map(|e| e.control_error).sum::<f64>() / k,
+                            avg_err_m: same.iter().map(|e| e.avg_err_m).sum::<f64>() / k,
+                        }
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
         Self {
+            per_density,
             name: name.to_string(),
             protocol: protocol.name().to_string(),
             clips,
@@ -105,6 +129,25 @@ pub fn markdown_table(rows: &[Row]) -> String {
             r.cell("seconds_per_sample", Some(r.seconds_per_sample), 2),
         ];
         out.push_str(&format!("| {} | {} | {} | {} |\n", r.protocol, r.name, r.clips, cells.join(" | ")));
+    }
+    out + &density_table(rows)
+}
+
+/// Avg. Err. (m) of each row at each density, when the rows have them (empty otherwise): the
+/// protocol's mixed densities hide which ones a method handles.
+fn density_table(rows: &[Row]) -> String {
+    let labels = distinct(rows.iter().flat_map(|r| r.per_density.iter().map(|d| &d.density)));
+    if labels.len() < 2 {
+        return String::new();
+    }
+    let mut out = format!("\nAvg. Err. (m) by controlled frames per clip:\n\n| Protocol | Method | {} |\n", labels.join(" | "));
+    out.push_str(&format!("|---|---|{}\n", "---:|".repeat(labels.len())));
+    for r in rows {
+        let cells: Vec<String> = labels
+            .iter()
+            .map(|l| r.per_density.iter().find(|d| &d.density == l).map_or("-".to_string(), |d| format!("{:.4}", d.avg_err_m)))
+            .collect();
+        out.push_str(&format!("| {} | {} | {} |\n", r.protocol, r.name, cells.join(" | ")));
     }
     out
 }
