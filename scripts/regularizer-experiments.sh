@@ -1,0 +1,55 @@
+#!/usr/bin/env bash
+# Issue 37's experiments on the Logits Regularizer alone (`--preset off`), pelvis protocol,
+# mixed densities: docs/results/regularizer.md ("Issue 37: the five hypotheses") reads their
+# outputs. Each writes docs/results/issue37/NAME.{json,md} and is skipped when its JSON exists,
+# so an interrupted run resumes where it stopped. About 25 min on 2 cores (dev profile).
+#
+#   scripts/regularizer-experiments.sh [--model DIR] [--clips N] [--only NAME,NAME]
+#
+# The validation split has 130 usable clips; --clips above that takes them all.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+model=models/cpu
+clips=200
+only=""
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --model) model="$2"; shift 2 ;;
+    --clips) clips="$2"; shift 2 ;;
+    --only) only="$2"; shift 2 ;;
+    *) echo "unknown argument: $1" >&2; exit 2 ;;
+  esac
+done
+bin="${MASKCONTROL_BIN:-target/debug/maskcontrol}"
+out=docs/results/issue37
+mkdir -p "$out"
+
+run() {
+  local name="$1" split="$2"
+  shift 2
+  if [ -n "$only" ] && [[ ",$only," != *",$name,"* ]]; then return; fi
+  if [ -e "$out/$name.json" ]; then echo "== $name: done before ($out/$name.json)"; return; fi
+  echo "== $name ($(date -u +%H:%M:%S))"
+  local start=$SECONDS
+  "$bin" eval control --model "$model" --data data/bandai-namco-hml --split "$split" \
+    --clips "$clips" --protocol pelvis --preset off \
+    --json "$out/$name.json.tmp" --markdown "$out/$name.md" "$@"
+  mv "$out/$name.json.tmp" "$out/$name.json"
+  echo "== $name: $((SECONDS - start)) s"
+}
+
+# The default sampler (10 steps, CFG 4), with the per-step trace (hypothesis 2, A.10).
+run default-val-pelvis val --trace "$out/trace-val-pelvis.json"
+# Hypothesis 1: 1 step, CFG 1, decoding at temperature 1 against near-argmax, val and train.
+run h1-val-1step-t1 val --steps 1 --cfg 1 --temperature 1
+run h1-val-1step-t005 val --steps 1 --cfg 1 --temperature 0.05
+run h1-train-1step-t1 train --steps 1 --cfg 1 --temperature 1
+run h1-train-1step-t005 train --steps 1 --cfg 1 --temperature 0.05
+run h1-train-10steps train --trace "$out/trace-train-pelvis.json"
+# Hypothesis 4: the branch in the conditional pass only, or its change added once.
+run h4-val-conditional val --no-base --control-guidance conditional
+run h4-val-once val --no-base --control-guidance once
+# Hypothesis 5: the padding read as masked.
+run h5-val-masked-pads val --no-base --masked-pads
+# A.9: 4 steps with the branch (against 10 without: default-val-pelvis's base row).
+run a9-val-4steps val --no-base --steps 4
