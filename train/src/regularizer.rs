@@ -16,7 +16,7 @@ use maskcontrol_pipeline::model_dir::{copy_component, set_base, set_text_encoder
 use maskcontrol_pipeline::tensors::{floats, ints};
 use maskcontrol_regularizer::masks::sample_masks;
 use maskcontrol_regularizer::signal::current_from_ids;
-use maskcontrol_regularizer::{control_signal, ControlBranch, ControlMode, LogitsRegularizerConfig};
+use maskcontrol_regularizer::{control_signal, ControlBranch, ControlCount, ControlMode, LogitsRegularizerConfig};
 use maskcontrol_rvq::DifferentiableExpectation;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
@@ -68,6 +68,10 @@ pub enum ControlDecode {
 pub struct ControlSection {
     /// How each sample's controlled joints and frames are drawn.
     pub mode: ControlMode,
+    /// How many frames or cells each sample controls: `uniform` (the reference's) or
+    /// `log_uniform` (sparse controls as common as dense ones; issue 37, hypothesis 3).
+    #[serde(default)]
+    pub count: ControlCount,
     /// The share of samples whose every token is masked, as the sampler's first step sees them
     /// (not in the reference, whose cosine ratio masks every token of a 49-token sequence only
     /// for about one sample in eleven). The first step lays out the whole motion, so a branch
@@ -169,7 +173,15 @@ impl RegularizerTask {
         let joints = recover_from_ric(Tensor::from_data(TensorData::new(features, [b, frames, FEATURE_DIM]), device));
         let lengths: Vec<usize> = batch.lens.iter().map(|l| l * per).collect();
         let max_frames = self.shared.config.data.max_frames;
-        let mask = sample_masks(self.config.control.mode, &lengths, frames, &self.model_config.joints, max_frames, uniform);
+        let mask = sample_masks(
+            self.config.control.mode,
+            self.config.control.count,
+            &lengths,
+            frames,
+            &self.model_config.joints,
+            max_frames,
+            uniform,
+        );
         ControlTargets::new(joints, Tensor::from_data(TensorData::new(mask, [b, frames, 22]), device))
     }
 
@@ -382,6 +394,7 @@ mod tests {
             ("regularizer.toml", include_str!("../../configs/cpu/regularizer.toml")),
             ("regularizer-text-free.toml", include_str!("../../configs/cpu/regularizer-text-free.toml")),
             ("regularizer-straight-through.toml", include_str!("../../configs/cpu/regularizer-straight-through.toml")),
+            ("regularizer-straight-through-sparse.toml", include_str!("../../configs/cpu/regularizer-straight-through-sparse.toml")),
             ("regularizer-pelvis-own.toml", include_str!("../../configs/cpu/regularizer-pelvis-own.toml")),
             ("regularizer-pelvis-synthetic.toml", include_str!("../../configs/cpu/regularizer-pelvis-synthetic.toml")),
             ("paper/regularizer.toml", include_str!("../../configs/paper/regularizer.toml")),
@@ -389,6 +402,7 @@ mod tests {
             let c = RegularizerTrainConfig::parse(text, name).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert_eq!(c.control.own_visible > 0.0, name.contains("own"), "{name}");
             assert_eq!(c.loss.decode == ControlDecode::StraightThrough, name.contains("straight"), "{name}");
+            assert_eq!(c.control.count == ControlCount::LogUniform, name.contains("sparse"), "{name}");
         }
     }
 

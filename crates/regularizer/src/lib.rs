@@ -28,6 +28,6 @@ pub mod signal;
 
 pub use branch::ControlBranch;
 pub use config::LogitsRegularizerConfig;
-pub use masks::ControlMode;
+pub use masks::{ControlCount, ControlMode};
 pub use model::{ControlGuidance, LogitsRegularizer, Regularized, RegularizerSettings};
 pub use signal::{control_signal, CONTROL_JOINTS};
