@@ -10,7 +10,11 @@ cases (a run with --no-base against the default run's base); the cases must matc
 """
 import json
 import math
+import signal
 import sys
+
+# Quiet under `| head`.
+signal.signal(signal.SIGPIPE, signal.SIG_DFL)
 
 
 def mean(xs):

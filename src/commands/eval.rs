@@ -63,9 +63,10 @@ pub struct ControlArgs {
     #[arg(long)]
     trace: Option<PathBuf>,
     /// Where classifier-free guidance puts the Logits Regularizer: in both passes (the
-    /// reference's), in the conditional one only, or its conditional change added once.
-    #[arg(long, value_enum, default_value_t = ControlGuidance::Both)]
-    control_guidance: ControlGuidance,
+    /// reference's), in the conditional one only, or its conditional change added once
+    /// [default: the model folder's (its `regularizer.json`), `both` if it names none].
+    #[arg(long, value_enum)]
+    control_guidance: Option<ControlGuidance>,
     /// The regularizer's current estimate reads the padding as masked (the codebook mean, as its
     /// training feeds it) instead of decoding the padding's logits.
     #[arg(long)]
@@ -198,9 +199,9 @@ fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> 
         "--plot draws the final-latent convergence curves, and this schedule has no final-latent iterations"
     );
     let (model, dataset, generator) = load(&io, backend)?;
-    let generator = generator
-        .with_step_trace(a.trace.is_some())
-        .with_regularizer_settings(RegularizerSettings { guidance: a.control_guidance, masked_pads: a.masked_pads });
+    let folder = generator.regularizer_settings();
+    let settings = RegularizerSettings { guidance: a.control_guidance.unwrap_or(folder.guidance), masked_pads: a.masked_pads };
+    let generator = generator.with_step_trace(a.trace.is_some()).with_regularizer_settings(settings);
     let regularize = generator.regularizer_joints().is_some() && !a.no_regularizer;
     if !regularize && optimization.is_off() {
         anyhow::bail!(

@@ -104,14 +104,18 @@ impl Generator {
         let residual = if dir.has("residual") { Some(dir.load::<ResidualTransformer>(device)?) } else { None };
         let vq = dir.load::<RvqVae>(device)?;
         let mmm = dir.load::<MaskTransformer>(device)?;
+        let mut settings = RegularizerSettings::default();
         let regularizer = match dir.has(ControlBranch::NAME) {
             true => {
                 let config = dir.config::<ControlBranch>()?;
+                settings.guidance = config.guidance;
                 Some((dir.load_as::<ControlBranch>(&config, device)?, config.joints))
             }
             false => None,
         };
-        Ok(Self::from_parts(Parts { vq, mmm, residual, regularizer, normalizer: dir.normalizer()?, encoder }, device))
+        let parts = Parts { vq, mmm, residual, regularizer, normalizer: dir.normalizer()?, encoder };
+        // The folder's branch says how guidance applies it (chosen on val for that branch).
+        Ok(Self::from_parts(parts, device).with_regularizer_settings(settings))
     }
 
     /// A generator from models in memory (random weights for benchmarks, or trained ones), in
@@ -131,6 +135,12 @@ impl Generator {
             regularizer_settings: RegularizerSettings::default(),
             trace_steps: false,
         }
+    }
+
+    /// How the Logits Regularizer reads its inputs: the model folder's guidance, otherwise the
+    /// reference's.
+    pub fn regularizer_settings(&self) -> RegularizerSettings {
+        self.regularizer_settings
     }
 
     /// How the Logits Regularizer reads its inputs (the reference's by default).

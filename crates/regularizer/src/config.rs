@@ -33,6 +33,11 @@ pub struct LogitsRegularizerConfig {
     /// (docs/results/regularizer.md, "The regularizer recalls its training clips").
     #[config(default = true)]
     pub branch_text: bool,
+    /// How generation applies this branch under classifier-free guidance, chosen on the
+    /// validation split for the trained branch (docs/results/regularizer.md, "Issue 37");
+    /// folders without the field read the reference's `both`.
+    #[config(default = "ControlGuidance::Both")]
+    pub guidance: ControlGuidance,
 }
 
 impl LogitsRegularizerConfig {
@@ -69,5 +74,40 @@ impl LogitsRegularizerConfig {
             .with_dilation_growth(self.encoder_dilation_growth)
             .with_dropout(self.encoder_dropout)
             .with_down_t(self.down_t)
+    }
+}
+
+/// Where classifier-free guidance puts the branch (issue 37, hypothesis 4). With the signal in
+/// both passes the guided change is `s Δc - (s - 1) Δu`: for a copy that reads the null text in
+/// both passes (`branch_text = false`) about one Δ, while the text's change is taken `s` times,
+/// and for one that reads the caption, `Δu` is never trained.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "snake_case")]
+pub enum ControlGuidance {
+    /// The reference's: the signal in both passes, `u_r + s (c_r - u_r)`.
+    #[default]
+    Both,
+    /// The branch in the conditional pass only: `u + s (c_r - u)`.
+    Conditional,
+    /// The base's guided logits plus the branch's change of the conditional pass, taken once:
+    /// `u + s (c - u) + (c_r - c)`.
+    Once,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_folder_without_guidance_reads_the_references_and_one_with_it_keeps_it() {
+        let config = LogitsRegularizerConfig::cpu();
+        let mut json: serde_json::Value = serde_json::from_str(&serde_json::to_string(&config).unwrap()).unwrap();
+        json.as_object_mut().unwrap().remove("guidance");
+        let old: LogitsRegularizerConfig = serde_json::from_value(json.clone()).unwrap();
+        assert_eq!(old.guidance, ControlGuidance::Both);
+        json["guidance"] = "once".into();
+        let chosen: LogitsRegularizerConfig = serde_json::from_value(json).unwrap();
+        assert_eq!(chosen.guidance, ControlGuidance::Once);
     }
 }

@@ -27,7 +27,7 @@ pub mod model;
 pub mod signal;
 
 pub use branch::ControlBranch;
-pub use config::LogitsRegularizerConfig;
+pub use config::{ControlGuidance, LogitsRegularizerConfig};
 pub use masks::{ControlCount, ControlMode};
-pub use model::{ControlGuidance, LogitsRegularizer, Regularized, RegularizerSettings};
+pub use model::{LogitsRegularizer, Regularized, RegularizerSettings};
 pub use signal::{control_signal, CONTROL_JOINTS};

@@ -9,7 +9,7 @@ use maskcontrol_rvq::DifferentiableExpectation;
 use maskcontrol_motion::ControlTargets;
 
 use crate::signal::{control_signal, current_from_logits};
-use crate::ControlBranch;
+use crate::{ControlBranch, ControlGuidance};
 
 /// The base masked transformer and its trained control branch.
 #[derive(Module, Debug)]
@@ -69,23 +69,6 @@ impl LogitsRegularizer {
             }
         }
     }
-}
-
-/// Where classifier-free guidance puts the branch (issue 37, hypothesis 4). With the signal in
-/// both passes the guided change is `s Δc - (s - 1) Δu`, and `Δu`, the branch under the null
-/// text, is never trained (the copy trains on captioned samples only).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
-#[serde(rename_all = "snake_case")]
-pub enum ControlGuidance {
-    /// The reference's: the signal in both passes, `u_r + s (c_r - u_r)`.
-    #[default]
-    Both,
-    /// The branch in the conditional pass only: `u + s (c_r - u)`.
-    Conditional,
-    /// The base's guided logits plus the branch's change of the conditional pass, taken once:
-    /// `u + s (c - u) + (c_r - c)`.
-    Once,
 }
 
 /// How a [`Regularized`] model reads its inputs at generation: the experiments of issue 37
