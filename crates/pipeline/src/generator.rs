@@ -108,7 +108,7 @@ impl Generator {
         let regularizer = match dir.has(ControlBranch::NAME) {
             true => {
                 let config = dir.config::<ControlBranch>()?;
-                settings.guidance = config.guidance;
+                settings.guidance = config.guidance.unwrap_or_default();
                 Some((dir.load_as::<ControlBranch>(&config, device)?, config.joints))
             }
             false => None,

@@ -35,9 +35,9 @@ pub struct LogitsRegularizerConfig {
     pub branch_text: bool,
     /// How generation applies this branch under classifier-free guidance, chosen on the
     /// validation split for the trained branch (docs/results/regularizer.md, "Issue 37");
-    /// folders without the field read the reference's `both`.
-    #[config(default = "ControlGuidance::Both")]
-    pub guidance: ControlGuidance,
+    /// `None` (folders without the field) is the reference's `both`. An option, as burn's
+    /// `Config` gives a missing field no default when it reads a file.
+    pub guidance: Option<ControlGuidance>,
 }
 
 impl LogitsRegularizerConfig {
@@ -105,9 +105,9 @@ mod tests {
         let mut json: serde_json::Value = serde_json::from_str(&serde_json::to_string(&config).unwrap()).unwrap();
         json.as_object_mut().unwrap().remove("guidance");
         let old: LogitsRegularizerConfig = serde_json::from_value(json.clone()).unwrap();
-        assert_eq!(old.guidance, ControlGuidance::Both);
+        assert_eq!(old.guidance.unwrap_or_default(), ControlGuidance::Both);
         json["guidance"] = "once".into();
         let chosen: LogitsRegularizerConfig = serde_json::from_value(json).unwrap();
-        assert_eq!(chosen.guidance, ControlGuidance::Once);
+        assert_eq!(chosen.guidance, Some(ControlGuidance::Once));
     }
 }
