@@ -59,7 +59,7 @@ run h1-train-10steps train --trace "$out/${prefix}trace-train-pelvis.json"
 # Hypothesis 4: the branch in the conditional pass only, or its change added once.
 run h4-val-conditional val --no-base --control-guidance conditional
 run h4-val-once val --no-base --control-guidance once
-# Hypothesis 5: the padding read as masked.
-run h5-val-masked-pads val --no-base --masked-pads
+# Hypothesis 5 (the padding read as masked, `--masked-pads`) was rejected and its flag retired
+# (h5-val-masked-pads.json: 0.425 against 0.426 m; git keeps it, before this script's commit).
 # A.9: 4 steps with the branch (against 10 without: default-val-pelvis's base row).
 run a9-val-4steps val --no-base --steps 4

@@ -67,10 +67,6 @@ pub struct ControlArgs {
     /// [default: the model folder's (its `regularizer.json`), `both` if it names none].
     #[arg(long, value_enum)]
     control_guidance: Option<ControlGuidance>,
-    /// The regularizer's current estimate reads the padding as masked (the codebook mean, as its
-    /// training feeds it) instead of decoding the padding's logits.
-    #[arg(long)]
-    masked_pads: bool,
 }
 
 /// What every evaluation reads and writes.
@@ -200,7 +196,7 @@ fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> 
     );
     let (model, dataset, generator) = load(&io, backend)?;
     let folder = generator.regularizer_settings();
-    let settings = RegularizerSettings { guidance: a.control_guidance.unwrap_or(folder.guidance), masked_pads: a.masked_pads };
+    let settings = RegularizerSettings { guidance: a.control_guidance.unwrap_or(folder.guidance) };
     let generator = generator.with_step_trace(a.trace.is_some()).with_regularizer_settings(settings);
     let regularize = generator.regularizer_joints().is_some() && !a.no_regularizer;
     if !regularize && optimization.is_off() {

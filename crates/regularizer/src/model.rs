@@ -71,14 +71,11 @@ impl LogitsRegularizer {
     }
 }
 
-/// How a [`Regularized`] model reads its inputs at generation: the experiments of issue 37
-/// that need no retraining (the defaults are the reference's).
+/// How a [`Regularized`] model reads its inputs at generation (the defaults are the
+/// reference's; a model folder's branch may name its guidance).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RegularizerSettings {
     pub guidance: ControlGuidance,
-    /// P at the padding positions: the codebook mean, as training feeds it (hypothesis 5),
-    /// instead of the expectation of their logits.
-    pub masked_pads: bool,
 }
 
 /// A regularizer bound to one request's targets, for the unmasking loop: each step decodes the
@@ -100,11 +97,9 @@ impl MaskedModel for Regularized<'_> {
     }
 
     fn guided_logits(&self, input: &StepInput) -> Tensor<3> {
-        let unknown = match self.settings.masked_pads {
-            true => input.is_mask.clone().bool_or(input.padding.clone()),
-            false => input.is_mask.clone(),
-        };
-        let current = current_from_logits(self.des, input.previous_logits, &unknown, self.temperature);
+        // P decodes the padding's logits too: reading it as masked, as training does, changed
+        // nothing (issue 37, hypothesis 5: 0.425 against 0.426 m on 130 val clips).
+        let current = current_from_logits(self.des, input.previous_logits, input.is_mask, self.temperature);
         let signal = control_signal(self.targets, current, self.joints);
         let (embeddings, text, padding) = (input.embeddings.clone(), input.text.clone(), input.padding.clone());
         self.model.forward_guided_as(self.settings.guidance, embeddings, text, padding, signal, input.cond_scale)
