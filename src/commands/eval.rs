@@ -222,8 +222,24 @@ fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> 
         with_base: !a.no_base,
     };
     println!(
-        "{:<12} {:>5}  {:<22} {:>8} {:>7} {:>7} {:>8} {:>8} {:>7} {:>7} {:>7} {:>7} {:>8}",
-        "protocol", "clips", "row", "avg err", "traj50", "loc50", "max err", "skating", "FID", "R@1", "R@3", "MM", "s/sample"
+        "{:<12} {:>5}  {:<22} {:>8} {:>7} {:>7} {:>8} {:>8} {:>7} {:>7} {:>7} {:>7} {:>8} {:>8} {:>8} {:>8} {:>6}",
+        "protocol",
+        "clips",
+        "row",
+        "avg err",
+        "traj50",
+        "loc50",
+        "max err",
+        "skating",
+        "FID",
+        "R@1",
+        "R@3",
+        "MM",
+        "s/sample",
+        "bone cm",
+        "worst cm",
+        "float cm",
+        "jerk"
     );
     let mut bar: Option<indicatif::ProgressBar> = None;
     let label = |name: &str, repeat: Option<u64>| repeat.map_or(name.to_string(), |r| format!("{name} (repeat {r})"));
@@ -281,9 +297,10 @@ fn write_trace(path: &std::path::Path, evaluation: &table::Evaluation) -> Result
 
 fn print_row(p: Protocol, clips: usize, name: &str, s: &Summary) {
     let t = s.text_motion;
+    let realism = |f: fn(&maskcontrol_metrics::realism::Realism) -> f64| s.realism.as_ref().map_or(f64::NAN, f);
     let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
     println!(
-        "{:<12} {:>5}  {:<22} {:>7.3}m {:>7.3} {:>7.3} {:>7.3}m {:>8.3} {:>7} {:>7} {:>7} {:>7} {:>8.2}",
+        "{:<12} {:>5}  {:<22} {:>7.3}m {:>7.3} {:>7.3} {:>7.3}m {:>8.3} {:>7} {:>7} {:>7} {:>7} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>6.0}",
         format!("{p:?}"),
         clips,
         name,
@@ -296,7 +313,11 @@ fn print_row(p: Protocol, clips: usize, name: &str, s: &Summary) {
         fmt(t.and_then(|t| t.r_precision_top1)),
         fmt(t.and_then(|t| t.r_precision_top3)),
         fmt(t.and_then(|t| t.matching_score)),
-        s.seconds_per_sample
+        s.seconds_per_sample,
+        realism(|r| r.bone_range_mean_m * 100.0),
+        realism(|r| r.bone_range_worst_m * 100.0),
+        realism(|r| r.float_m * 100.0),
+        realism(|r| r.jerk),
     );
 }
 

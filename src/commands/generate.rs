@@ -6,6 +6,7 @@ use maskcontrol_control::OptimizationConfig;
 use maskcontrol_data::fsutil::write_text_atomic;
 use maskcontrol_data::humanml3d::{write_features, write_joints, FPS};
 use maskcontrol_data::viewer;
+use maskcontrol_metrics::realism::Realism;
 use maskcontrol_motion::{recover_from_ric, Features, Joints, JOINT_NAMES};
 use maskcontrol_pipeline::control_file::ControlInput;
 use maskcontrol_pipeline::{ControlReport, Generator, Request};
@@ -122,7 +123,18 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
         requests.extend((0..a.repeats as u64).map(|r| Request { text: caption.clone(), frames: legal, seed: a.seed + r }));
     }
     let motions: Vec<(Joints, Features, Option<ControlReport>)> = match &control {
-        None => generator.generate(&requests, &config)?.into_iter().map(|f| (recover_from_ric(&f), f, None)).collect(),
+        None => {
+            let decoded = generator.generate(&requests, &config)?;
+            match optimization.body.is_on() {
+                true => {
+                    let bar = super::progress_bar(requests.len().div_ceil(32) as u64 * optimization.body.iters as u64, "body passes");
+                    let settled = generator.settle(&decoded, &optimization.body, &mut |n| bar.inc(n))?;
+                    bar.finish_and_clear();
+                    settled.into_iter().map(|(f, j)| (j, f, None)).collect()
+                }
+                false => decoded.into_iter().map(|f| (recover_from_ric(&f), f, None)).collect(),
+            }
+        }
         Some(c) => {
             let origin = a.control.as_ref().map(|p| p.display().to_string()).unwrap_or_default();
             c.check_length(requests[0].frames, &origin)?;
@@ -173,6 +185,7 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
             );
             hint_more_passes(c, report, &optimization);
         }
+        print_realism(&dir, joints);
     }
     println!(
         "{} motion(s) in {:.1} s -> {} (open {} in a browser)",
@@ -185,6 +198,22 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
 }
 
 /// Say what the regularizer and the optimisation will not do for this control input.
+/// The realism figures beside the target errors (the data's for scale: docs/results/realism.md).
+fn print_realism(dir: &Path, joints: &Joints) {
+    let r = Realism::of(joints, FPS);
+    eprintln!(
+        "{}: foot skating {:.2}, bone-length range {:.1} cm mean / {:.1} cm worst ({}), {:.1} cm below the floor at worst, standing toes {:.1} cm up, jerk {:.0} m/s³",
+        dir.display(),
+        r.foot_skating_ratio,
+        r.bone_range_mean_m * 100.0,
+        r.bone_range_worst_m * 100.0,
+        r.bone_range_worst,
+        r.penetration_worst_m * 100.0,
+        r.float_m * 100.0,
+        r.jerk
+    );
+}
+
 fn warn_about_control(generator: &Generator, control: &ControlInput, off: bool, optimization: &OptimizationConfig) {
     let optimised = !optimization.is_off();
     if !optimised && (!control.obstacles.is_empty() || control.floor) {

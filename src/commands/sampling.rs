@@ -3,7 +3,7 @@
 
 use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
-use maskcontrol_control::{OptimizationConfig, Preset};
+use maskcontrol_control::{BodySettings, OptimizationConfig, Preset};
 use maskcontrol_mmm::generate::{GenerationConfig, Sampling};
 
 #[derive(Args, Clone, Debug)]
@@ -89,6 +89,17 @@ pub struct OptimizationArgs {
     /// the preset's].
     #[arg(long, value_enum)]
     pub final_optimizer: Option<FinalOptimizerArg>,
+    /// Keep the decoder's feet: no foot locking where the decoded contacts put a foot down
+    /// (ours, not the paper's; on by default).
+    #[arg(long)]
+    pub no_foot_lock: bool,
+    /// Keep the decoder's bone lengths: no rigid skeleton (ours, not the paper's; on by default).
+    #[arg(long)]
+    pub no_rigid: bool,
+    /// L-BFGS passes of the body stage that makes the skeleton rigid and plants the feet (each a
+    /// pass over the joints alone, no decoder; 0: off) [default: 150].
+    #[arg(long)]
+    pub body_iters: Option<usize>,
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -132,6 +143,13 @@ impl OptimizationArgs {
         }
 
         c.tolerance = (self.tolerance > 0.0).then_some(self.tolerance);
+        c.body = self.body();
         Ok(c)
+    }
+
+    /// The body stage's settings from `--no-foot-lock`, `--no-rigid` and `--body-iters`.
+    pub fn body(&self) -> BodySettings {
+        let on = BodySettings::default();
+        BodySettings { rigid: !self.no_rigid, foot_lock: !self.no_foot_lock, iters: self.body_iters.unwrap_or(on.iters) }
     }
 }

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::LbfgsSettings;
+use crate::{BodySettings, LbfgsSettings};
 
 /// AdamW as MaskControl runs it for the logits and the latent (reference §6.2: lr 0.06, betas
 /// (0.5, 0.9), weight decay 1e-6; epsilon 1e-8 is PyTorch's default, Burn's is 1e-5).
@@ -164,6 +164,10 @@ pub struct OptimizationConfig {
     /// latent runs to `tolerance` itself.
     #[serde(default)]
     pub handover: Option<f64>,
+    /// The body stage after everything else ([`crate::settle_body`], ours): a rigid skeleton
+    /// and planted feet; on by default, off for the reference's behaviour.
+    #[serde(default)]
+    pub body: BodySettings,
 }
 
 impl OptimizationConfig {
@@ -179,6 +183,7 @@ impl OptimizationConfig {
             lbfgs: None,
             polish_iters: 0,
             handover: None,
+            body: BodySettings::default(),
         }
     }
 
@@ -204,7 +209,8 @@ impl OptimizationConfig {
     /// The most optimisation iterations one batch runs with `steps` unmasking steps (for a
     /// progress bar).
     pub fn planned_iterations(&self, steps: usize) -> u64 {
-        (self.step_iters * steps + self.final_iters + self.polish_iters) as u64
+        let body = if self.body.is_on() { self.body.iters } else { 0 };
+        (self.step_iters * steps + self.final_iters + self.polish_iters + body) as u64
     }
 }
 

@@ -19,8 +19,10 @@
 //! paper's precision in a sixth to a tenth of the decoder passes, and `accurate` ends with a
 //! decoder-free polish of the decoded features ([`polish_features`], ours). A sample stops when every target
 //! is within the tolerance and the other terms are zero, so its result does not depend on the
-//! batch it ran in.
+//! batch it ran in. Last, every preset by default, [`settle_body`] (ours) makes the joints a
+//! rigid skeleton whose feet plant where the decoded contacts put them down.
 
+mod body;
 mod config;
 mod lbfgs;
 mod objective;
@@ -28,6 +30,7 @@ mod optimize;
 mod polish;
 mod stage;
 
+pub use body::{settle_body, BodySettings, BODY_ITERS};
 pub use config::{AdamSettings, OptimizationConfig, Preset, ACCURATE_HANDOVER_M};
 pub use lbfgs::LbfgsSettings;
 pub use objective::{Objective, Sphere, TermValues, Weights};

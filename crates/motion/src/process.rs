@@ -55,6 +55,29 @@ pub fn process(joints: &Joints, options: &ProcessOptions) -> Result<(Features, J
     }
     let positions = if options.uniform_skeleton { to_humanml3d_skeleton(joints)? } else { joints.clone() };
     let positions = canonicalize(&positions)?;
+    Ok((features_of_positions(&positions, options)?, positions))
+}
+
+/// HumanML3D features of joints already in the features' own frame, as [`crate::recover_from_ric`]
+/// gives them (frame 0's root at the origin and facing +Z, the floor at `y = 0`): nothing is
+/// re-posed or moved, the facing is taken per frame ([`Facing::Exact`]) and a last frame is
+/// extrapolated at the motion's final velocity, so that there is one feature frame per joint
+/// frame and `recover_from_ric` of the result gives the joints back. Contacts are HumanML3D's
+/// speed test. For a motion changed after decoding (the body stage), whose decoded rotations,
+/// velocities and contacts no longer describe it.
+pub fn features_in_place(joints: &Joints) -> Result<Features, MotionError> {
+    let f = &joints.frames;
+    if f.len() < 2 {
+        return Err(MotionError::TooShort { frames: f.len(), needed: 2 });
+    }
+    let (last, before) = (f[f.len() - 1], f[f.len() - 2]);
+    let mut extended = joints.clone();
+    extended.frames.push(std::array::from_fn(|j| std::array::from_fn(|i| 2.0 * last[j][i] - before[j][i])));
+    features_of_positions(&extended, &ProcessOptions { facing: Facing::Smoothed, uniform_skeleton: false, ..ProcessOptions::default() })
+}
+
+/// The features of `N` frames of placed joints: `N - 1` frames (velocities are forward differences).
+fn features_of_positions(positions: &Joints, options: &ProcessOptions) -> Result<Features, MotionError> {
     let p = &positions.frames;
     let n = p.len() - 1;
 
@@ -101,7 +124,7 @@ pub fn process(joints: &Joints, options: &ProcessOptions) -> Result<(Features, J
         }
         f[FOOT_CONTACTS.start..FOOT_CONTACTS.end].copy_from_slice(&[left[t][0], left[t][1], right[t][0], right[t][1]]);
     }
-    Ok((Features { frames }, positions))
+    Ok(Features { frames })
 }
 
 /// Per-frame root rotation (world -> facing frame) and local joint rotations, as HumanML3D's
@@ -208,6 +231,29 @@ mod tests {
         for (a, b) in back.frames.iter().zip(&canonical.frames) {
             for j in 0..NUM_JOINTS {
                 assert!(crate::quat::norm(sub(a[j], b[j])) < 1e-9);
+            }
+        }
+    }
+
+    #[test]
+    fn features_in_place_give_the_same_joints_back_frame_for_frame() {
+        // A decoded motion: frame 0's root at the origin, but the body turned a little and
+        // lifted off the floor, which `process` would move.
+        let (_, canonical) = process(&walking_in_a_curve(40), &ProcessOptions { facing: Facing::Exact, ..Default::default() }).unwrap();
+        let q = [(0.05f64).cos(), 0.0, (0.05f64).sin(), 0.0];
+        let root = canonical.frames[0][0];
+        let frames: Vec<Pose> = canonical
+            .frames
+            .iter()
+            .map(|p| std::array::from_fn(|j| crate::quat::add(qrot(q, sub(p[j], [root[0], 0.0, root[2]])), [0.0, 0.04, 0.0])))
+            .collect();
+        let joints = Joints { frames };
+        let features = features_in_place(&joints).unwrap();
+        assert_eq!(features.len(), 40, "one feature frame per joint frame");
+        let back = recover_from_ric(&features);
+        for (a, b) in back.frames.iter().zip(&joints.frames) {
+            for j in 0..NUM_JOINTS {
+                assert!(crate::quat::norm(sub(a[j], b[j])) < 1e-9, "{:?} {:?}", a[j], b[j]);
             }
         }
     }

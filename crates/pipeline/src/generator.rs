@@ -11,12 +11,15 @@ use std::time::Instant;
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use maskcontrol_control::{
-    optimize_latent, polish_features, ErrorTrace, LogitsOptimization, Objective, OptimizationConfig, StageReport, StepTrace,
+    optimize_latent, polish_features, settle_body, BodySettings, ErrorTrace, LogitsOptimization, Objective, OptimizationConfig,
+    StageReport, StepTrace,
 };
 use maskcontrol_mmm::generate::{
     generate_residual, padding_mask, unmask, BaseOutput, GenerationConfig, MaskedModel, NoHook, Sampling, StepHook,
 };
 use maskcontrol_mmm::{MaskTransformer, ResidualTransformer, SampleRngs};
+use maskcontrol_motion::features::FOOT_CONTACTS;
+use maskcontrol_motion::process::features_in_place;
 use maskcontrol_motion::tensor::recover_from_ric;
 use maskcontrol_motion::ControlTargets;
 use maskcontrol_motion::{recover_from_ric as recover_from_ric_host, Features, Joints, FEATURE_DIM, NUM_JOINTS};
@@ -241,10 +244,10 @@ impl Generator {
                 0 => (raw, StageReport::default()),
                 _ => polish_features(raw, &objective, optimization, &mut *progress),
             };
-            let terms = objective.evaluate(recover_from_ric(raw.clone())).terms;
-            let features = self.crop(floats(raw)?, chunk)?;
+            let (settled, body) = self.settle_batch(raw, &objective, optimization, &mut *progress)?;
+            let terms = body.terms;
             let share = 1.0 / chunk.len() as f64;
-            for (k, features) in features.into_iter().enumerate() {
+            for (k, (features, joints)) in settled.into_iter().enumerate() {
                 let step_iterations: Vec<usize> = steps.iter().map(|r| r.iterations[k]).collect();
                 let final_latent = last.iterations.get(k).copied().unwrap_or(0);
                 let request = &chunk[k];
@@ -259,16 +262,18 @@ impl Generator {
                         per_step: step_iterations,
                         final_latent,
                         polish: polish.iterations.get(k).copied().unwrap_or(0),
+                        body: body.report.iterations.get(k).copied().unwrap_or(0),
                     },
                     seconds: Seconds {
                         generation: generation_seconds * share,
                         step_optimization: step_seconds * share,
                         final_optimization: last.seconds * share,
                         polish: polish.seconds * share,
-                        total: (generation_seconds + step_seconds + last.seconds + polish.seconds) * share,
+                        body: body.report.seconds * share,
+                        total: (generation_seconds + step_seconds + last.seconds + polish.seconds + body.report.seconds) * share,
                     },
                 };
-                let joints = in_frame_of(recover_from_ric_host(&features), offsets[first + k]);
+                let joints = in_frame_of(joints, offsets[first + k]);
                 let report = ControlReport::new(&controls[first + k], &joints, optimization, run);
                 out.push(ControlledMotion {
                     features,
@@ -278,6 +283,73 @@ impl Generator {
                     step_trace: step_traces.next().unwrap_or_default(),
                 });
             }
+        }
+        Ok(out)
+    }
+
+    /// The body stage ([`settle_body`]) on decoded features `raw` `[b, canvas frames, 263]`
+    /// under `objective`: each sample's features and joints (canonical frame, cropped to its
+    /// length), what the stage did and the objective's terms on the result. With the stage on,
+    /// the features are re-derived from the settled joints ([`features_in_place`]) so that
+    /// they describe the motion returned; off, they and the joints are the decoder's.
+    fn settle_batch(
+        &self,
+        raw: Tensor<3>,
+        objective: &Objective,
+        optimization: &OptimizationConfig,
+        progress: &mut dyn FnMut(u64),
+    ) -> Result<(Vec<(Features, Joints)>, Settled)> {
+        let contacts = raw.clone().narrow(2, FOOT_CONTACTS.start, FOOT_CONTACTS.len());
+        let body = &optimization.body;
+        let (joints, report) = settle_body(recover_from_ric(raw.clone()), contacts, objective, body, optimization, progress);
+        let terms = objective.evaluate(joints.clone()).terms;
+        let motions = if body.is_on() {
+            let frames = joints.dims()[1];
+            let flat = floats(joints)?;
+            let model_error = |e: maskcontrol_motion::MotionError| PipelineError::Model(format!("the settled motion: {e}"));
+            objective
+                .lengths
+                .iter()
+                .enumerate()
+                .map(|(k, len)| {
+                    let start = k * frames * NUM_JOINTS * 3;
+                    let joints = Joints::from_flat(&flat[start..start + len * NUM_JOINTS * 3]).map_err(model_error)?;
+                    Ok((features_in_place(&joints).map_err(model_error)?, joints))
+                })
+                .collect::<Result<Vec<_>>>()?
+        } else {
+            self.crop(floats(raw)?, &objective.lengths)?.into_iter().map(|f| (recover_from_ric_host(&f), f)).map(|(j, f)| (f, j)).collect()
+        };
+        Ok((motions, Settled { report, terms }))
+    }
+
+    /// The body stage ([`settle_body`]) on text-only motions `features` (the decoder's, as
+    /// [`Generator::generate`] returns them): each one's features and joints, with no targets
+    /// to keep (the floor always holds).
+    pub fn settle(&self, features: &[Features], body: &BodySettings, progress: &mut dyn FnMut(u64)) -> Result<Vec<(Features, Joints)>> {
+        let mut out = Vec::with_capacity(features.len());
+        for chunk in features.chunks(CHUNK) {
+            let frames = chunk.iter().map(Features::len).max().unwrap_or(0).max(2);
+            let mut flat = vec![0f32; chunk.len() * frames * FEATURE_DIM];
+            for (k, f) in chunk.iter().enumerate() {
+                for (t, row) in f.frames.iter().enumerate() {
+                    flat[(k * frames + t) * FEATURE_DIM..][..FEATURE_DIM].iter_mut().zip(row).for_each(|(a, b)| *a = *b as f32);
+                }
+            }
+            let b = chunk.len();
+            let raw = Tensor::<3>::from_data(TensorData::new(flat, [b, frames, FEATURE_DIM]), &self.device);
+            let objective = Objective {
+                targets: ControlTargets::new(
+                    Tensor::zeros([b, frames, NUM_JOINTS, 3], &self.device),
+                    Tensor::<3>::zeros([b, frames, NUM_JOINTS], &self.device).equal_elem(1.0),
+                ),
+                obstacles: vec![vec![]; b],
+                floor: vec![true; b],
+                weights: vec![Default::default(); b],
+                lengths: chunk.iter().map(Features::len).collect(),
+            };
+            let optimization = OptimizationConfig { body: *body, ..OptimizationConfig::preset(maskcontrol_control::Preset::Accurate) };
+            out.extend(self.settle_batch(raw, &objective, &optimization, &mut *progress)?.0);
         }
         Ok(out)
     }
@@ -363,7 +435,7 @@ impl Generator {
         config: &GenerationConfig,
     ) -> Result<Vec<Features>> {
         let latent = self.chunk_latent(model, hook, requests, config)?;
-        self.crop(floats(self.decode.raw_features(latent))?, requests)
+        self.crop(floats(self.decode.raw_features(latent))?, &requests.iter().map(|r| r.frames).collect::<Vec<_>>())
     }
 
     /// The latent `[b, canvas, code_dim]` of a chunk (base layer, then residual layers).
@@ -389,14 +461,14 @@ impl Generator {
     }
 
     /// Each request's frames of the decoded canvas (flat `[b, canvas frames, 263]`).
-    fn crop(&self, decoded: Vec<f32>, requests: &[Request]) -> Result<Vec<Features>> {
-        let frames_total = self.lengths.canvas_tokens() * self.lengths.multiple;
-        requests
+    fn crop(&self, decoded: Vec<f32>, lengths: &[usize]) -> Result<Vec<Features>> {
+        let frames_total = decoded.len() / FEATURE_DIM / lengths.len().max(1);
+        lengths
             .iter()
             .enumerate()
-            .map(|(k, r)| {
+            .map(|(k, frames)| {
                 let start = k * frames_total * FEATURE_DIM;
-                Features::from_flat(&decoded[start..start + r.frames * FEATURE_DIM]).map_err(|e| PipelineError::Model(e.to_string()))
+                Features::from_flat(&decoded[start..start + frames * FEATURE_DIM]).map_err(|e| PipelineError::Model(e.to_string()))
             })
             .collect()
     }
@@ -418,6 +490,12 @@ impl Generator {
             }
         }
     }
+}
+
+/// What the body stage did to one batch, and the objective's terms after it.
+struct Settled {
+    report: StageReport,
+    terms: Vec<maskcontrol_control::TermValues>,
 }
 
 /// `joints` moved by `offset`: from the canonical start frame back into a control input's.

@@ -5,6 +5,7 @@
 use maskcontrol_control::{OptimizationConfig, Sphere, TermValues, Weights};
 use maskcontrol_data::humanml3d::FPS;
 use maskcontrol_metrics::control::{control_errors, distance, foot_skating_ratio, Averaging, JointTarget};
+use maskcontrol_metrics::realism::Realism;
 use maskcontrol_motion::{Joints, JOINT_NAMES};
 use serde::Serialize;
 
@@ -64,6 +65,8 @@ pub struct Iterations {
     /// Iterations of the feature polish after it (0 when off, or when the latent met every
     /// target: the polish's first evaluation alone counts 1).
     pub polish: usize,
+    /// L-BFGS passes of the body stage (rigid bones, planted feet; 0 when off).
+    pub body: usize,
     /// The per-step and final-latent iterations together (the decoder passes).
     pub total: usize,
 }
@@ -77,10 +80,13 @@ pub struct Seconds {
     pub final_optimization: f64,
     /// The decoder-free polish of the decoded features.
     pub polish: f64,
+    /// The body stage (rigid bones, planted feet).
+    pub body: f64,
     pub total: f64,
 }
 
-/// The paper's control metrics (MaskControl's per-frame averaging) and the foot skating ratio.
+/// The paper's control metrics (MaskControl's per-frame averaging), the foot skating ratio and
+/// the other realism figures (ours).
 #[derive(Clone, Debug, Serialize)]
 pub struct Metrics {
     pub traj_err_50cm: f64,
@@ -90,6 +96,7 @@ pub struct Metrics {
     pub avg_err_m: f64,
     pub max_err_m: f64,
     pub foot_skating_ratio: f64,
+    pub realism: Realism,
 }
 
 /// What the generator measured while it ran, before the motion is judged.
@@ -154,6 +161,7 @@ impl ControlReport {
                 avg_err_m: e50.avg_err_m,
                 max_err_m: e50.max_err_m,
                 foot_skating_ratio: foot_skating_ratio(joints, FPS),
+                realism: Realism::of(joints, FPS),
             },
         }
     }

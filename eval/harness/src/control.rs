@@ -10,6 +10,7 @@
 use maskcontrol_control::{ErrorTrace, OptimizationConfig, StepTrace};
 use maskcontrol_data::humanml3d::{Dataset, Split};
 use maskcontrol_metrics::control::{control_errors, foot_skating_ratio, Averaging, ControlErrors};
+use maskcontrol_metrics::realism::{mean_realism, Realism};
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::skeleton::CONTROL_JOINTS;
 use maskcontrol_motion::{recover_from_ric, Features, Joints};
@@ -167,6 +168,8 @@ pub struct Errors {
     /// The paper's metrics at 50 cm (MaskControl's per-frame averaging).
     pub metrics_50cm: ControlErrors,
     pub foot_skating_ratio: f64,
+    /// Bone lengths, floor, standing feet, jerk (ours).
+    pub realism: Realism,
     /// Optimisation iterations run (per-step ones summed, then the final ones).
     pub iterations: usize,
     pub seconds: f64,
@@ -184,6 +187,8 @@ pub struct Summary {
     /// Mean over the cases of each case's largest error.
     pub max_err_m: f64,
     pub foot_skating_ratio: f64,
+    /// The mean of each realism figure over the cases.
+    pub realism: Option<Realism>,
     pub seconds_per_sample: f64,
     /// With an evaluator in the model folder.
     pub text_motion: Option<TextMotionScores>,
@@ -362,6 +367,7 @@ pub fn errors(control: &ControlInput, joints: &Joints) -> Errors {
         worst: per_entry.max_err_m,
         metrics_50cm: control_errors(joints, &targets, 0.5, Averaging::PerFrame),
         foot_skating_ratio: foot_skating_ratio(joints, maskcontrol_data::humanml3d::FPS),
+        realism: Realism::of(joints, maskcontrol_data::humanml3d::FPS),
         iterations: 0,
         seconds: 0.0,
     }
@@ -398,6 +404,7 @@ fn summary(cases: &[Case], errors: &[Errors], text_motion: Option<TextMotionScor
         avg_err_m: mean(&|e| e.metrics_50cm.avg_err_m),
         max_err_m: mean(&|e| e.worst),
         foot_skating_ratio: mean(&|e| e.foot_skating_ratio),
+        realism: mean_realism(&errors.iter().map(|e| e.realism).collect::<Vec<_>>()),
         seconds_per_sample: mean(&|e| e.seconds),
         text_motion,
     }
@@ -505,7 +512,8 @@ mod tests {
 
     fn errors(mean: f64) -> Errors {
         let metrics_50cm = ControlErrors { traj_err: 0.0, loc_err: 0.0, avg_err_m: mean, max_err_m: mean };
-        Errors { mean, worst: mean, metrics_50cm, foot_skating_ratio: 0.0, iterations: 0, seconds: 0.0 }
+        let realism = Realism::of(&maskcontrol_motion::Joints { frames: vec![] }, 20.0);
+        Errors { mean, worst: mean, metrics_50cm, foot_skating_ratio: 0.0, realism, iterations: 0, seconds: 0.0 }
     }
 
     #[test]

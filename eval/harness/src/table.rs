@@ -31,11 +31,39 @@ pub struct Row {
     pub loc_err_50cm: f64,
     pub avg_err_m: f64,
     pub seconds_per_sample: f64,
+    /// The realism figures (ours; means over the repeats): `None` in reports from before them.
+    #[serde(default)]
+    pub realism: Option<RealismColumns>,
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub ci95: Option<serde_json::Value>,
     /// The control errors at each density, means over the repeats.
     #[serde(skip_serializing_if = "Vec::is_empty", default)]
     pub per_density: Vec<DensityErrors>,
+}
+
+/// The realism columns of a row (means over the repeats of [`maskcontrol_metrics::realism::Realism`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RealismColumns {
+    pub bone_range_mean_m: f64,
+    pub bone_range_worst_m: f64,
+    pub penetration_worst_m: f64,
+    pub float_m: f64,
+    pub jerk: f64,
+}
+
+impl RealismColumns {
+    fn of(list: &[Summary]) -> Option<Self> {
+        let all: Vec<_> = list.iter().map(|s| s.realism).collect::<Option<Vec<_>>>()?;
+        let n = all.len() as f64;
+        let avg = |f: fn(&maskcontrol_metrics::realism::Realism) -> f64| all.iter().map(f).sum::<f64>() / n;
+        (!all.is_empty()).then(|| Self {
+            bone_range_mean_m: avg(|r| r.bone_range_mean_m),
+            bone_range_worst_m: avg(|r| r.bone_range_worst_m),
+            penetration_worst_m: avg(|r| r.penetration_worst_m),
+            float_m: avg(|r| r.float_m),
+            jerk: avg(|r| r.jerk),
+        })
+    }
 }
 
 impl Row {
@@ -95,6 +123,7 @@ impl Row {
             loc_err_50cm: loc.mean,
             avg_err_m: avg.mean,
             seconds_per_sample: seconds.mean,
+            realism: RealismColumns::of(list),
             ci95,
         }
     }
@@ -112,9 +141,9 @@ impl Row {
 /// The rows as a Markdown table laid out like the paper's appendix tables 7, 10 and 11.
 pub fn markdown_table(rows: &[Row]) -> String {
     let mut out = String::from(
-        "| Protocol | Method | Clips | FID | R-prec. top-1 | R-prec. top-3 | Matching | Diversity | Foot skating | Traj. Err. (50 cm) | Loc. Err. (50 cm) | Avg. Err. (m) | s / sample |\n",
+        "| Protocol | Method | Clips | FID | R-prec. top-1 | R-prec. top-3 | Matching | Diversity | Foot skating | Traj. Err. (50 cm) | Loc. Err. (50 cm) | Avg. Err. (m) | s / sample | Bone range mean / worst (cm) | Below floor (cm) | Standing toes (cm) | Jerk (m/s³) |\n",
     );
-    out.push_str("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    out.push_str("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for r in rows {
         let cells = [
             r.cell("fid", r.fid, 3),
@@ -128,7 +157,18 @@ pub fn markdown_table(rows: &[Row]) -> String {
             r.cell("avg_err_m", Some(r.avg_err_m), 4),
             r.cell("seconds_per_sample", Some(r.seconds_per_sample), 2),
         ];
-        out.push_str(&format!("| {} | {} | {} | {} |\n", r.protocol, r.name, r.clips, cells.join(" | ")));
+        let realism = match r.realism {
+            Some(m) => format!(
+                "{:.2} / {:.2} | {:.2} | {:.2} | {:.0}",
+                m.bone_range_mean_m * 100.0,
+                m.bone_range_worst_m * 100.0,
+                m.penetration_worst_m * 100.0,
+                m.float_m * 100.0,
+                m.jerk
+            ),
+            None => "- | - | - | -".to_string(),
+        };
+        out.push_str(&format!("| {} | {} | {} | {} | {realism} |\n", r.protocol, r.name, r.clips, cells.join(" | ")));
     }
     out + &density_table(rows)
 }
