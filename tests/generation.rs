@@ -209,6 +209,10 @@ fn logits_optimization_reaches_a_target_given_as_json_or_dense_and_avoids_an_obs
     assert!(max_err(&polished) <= 0.0011, "accurate's polish reaches 1 mm: {}", polished["metrics"]);
     assert!(polished["iterations"]["polish"].as_u64().unwrap() >= 1, "{}", polished["iterations"]);
     assert!(polished["optimization"]["handover"].as_f64() == Some(0.03), "{}", polished["optimization"]);
+    // The body stage kept the target while it made the bones rigid.
+    let realism = &polished["metrics"]["realism"];
+    assert!(realism["bone_range_worst_m"].as_f64().unwrap() < 1e-3, "{realism}");
+    assert!(polished["iterations"]["body"].as_u64().unwrap() > 1, "{}", polished["iterations"]);
     // accurate has no per-step stage: its seconds read 0, not -0 (the sum of nothing in f64).
     let seconds = polished["seconds"].as_object().unwrap();
     assert!(seconds.values().all(|v| v.as_f64().unwrap().is_sign_positive()), "{}", polished["seconds"]);
@@ -277,4 +281,43 @@ fn bvh_export_reads_back_with_our_importer() {
     assert!(o.status.success(), "{}", stderr(&o));
     let bvh = maskcontrol_data::bvh::Bvh::parse(&std::fs::read_to_string(gen.join("motion.bvh")).unwrap()).unwrap();
     assert_eq!(bvh.num_frames(), 80);
+    // The body stage (on by default) makes the skeleton rigid: the BVH reproduces joints.npy
+    // within 1 mm, and features.npy (re-derived from the final joints) gives them back. Without
+    // it (the decoder's stretching bones) the BVH misses by centimetres.
+    let worst_of = |dir: &std::path::Path| {
+        let joints = maskcontrol_data::humanml3d::read_joints(&dir.join("joints.npy")).unwrap();
+        let bvh = maskcontrol_data::bvh::Bvh::parse(&std::fs::read_to_string(dir.join("motion.bvh")).unwrap()).unwrap();
+        let read = bvh.global_positions();
+        let features = maskcontrol_data::humanml3d::read_features(&dir.join("features.npy")).unwrap();
+        let recovered = maskcontrol_motion::recover_from_ric(&features);
+        let (mut bvh_worst, mut features_worst) = (0.0f64, 0.0f64);
+        for (t, frame) in joints.frames.iter().enumerate() {
+            for (j, p) in frame.iter().enumerate() {
+                let q = read[t][bvh.joint_index(maskcontrol_data::bvh::SMPL_NAMES[j]).unwrap()];
+                bvh_worst = bvh_worst.max((0..3).map(|a| (p[a] - q[a]).powi(2)).sum::<f64>().sqrt());
+                let r = recovered.frames[t][j];
+                features_worst = features_worst.max((0..3).map(|a| (p[a] - r[a]).powi(2)).sum::<f64>().sqrt());
+            }
+        }
+        (bvh_worst, features_worst)
+    };
+    let (bvh_worst, features_worst) = worst_of(&gen);
+    assert!(bvh_worst < 1e-3 && features_worst < 1e-4, "BVH {bvh_worst} m, features {features_worst} m from joints.npy");
+    let raw = dir.join("raw");
+    let o = maskcontrol(&[
+        "generate",
+        "--text",
+        "a person waves",
+        "--length",
+        "80",
+        "--bvh",
+        "--body-iters",
+        "0",
+        "--text-encoder",
+        path_str(&encoder),
+        "--out",
+        path_str(&raw),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(worst_of(&raw).0 > 0.01, "the decoder's own skeleton stretches: {:?}", worst_of(&raw));
 }

@@ -184,6 +184,13 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
                 }
             );
             hint_more_passes(c, report, &optimization);
+            if optimization.body.is_on() && !report.given_up.is_empty() && i == 0 {
+                eprintln!(
+                    "note: kept the body whole (rigid bones, feet above the floor) and came as close as it allows to {} target(s): {}",
+                    report.given_up.len(),
+                    report.given_up.join(", ")
+                );
+            }
         }
         print_realism(&dir, joints);
     }
@@ -215,6 +222,9 @@ fn print_realism(dir: &Path, joints: &Joints) {
 }
 
 fn warn_about_control(generator: &Generator, control: &ControlInput, off: bool, optimization: &OptimizationConfig) {
+    for problem in maskcontrol_pipeline::feasibility::beyond_a_body(control, FPS) {
+        eprintln!("warning: beyond a body: {problem}");
+    }
     let optimised = !optimization.is_off();
     if !optimised && (!control.obstacles.is_empty() || control.floor) {
         eprintln!("warning: --preset off: obstacles and the floor are only honoured by Logits Optimization");

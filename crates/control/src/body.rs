@@ -26,8 +26,9 @@
 //! it is lifted to at least a half sine of [`SWING_HEIGHT`]: a foot that moves over the floor
 //! is in the air, as the data's are (the decoder averages the swing away; issue 38).
 //!
-//! Over that parametrisation L-BFGS minimises the objective (targets, obstacles; the feet above
-//! the floor always), the plants ([`FOOT_WEIGHT`]), the squared distance to the decoded joints
+//! Over that parametrisation L-BFGS minimises the objective (the targeted joints held where
+//! they came in, so that the stage keeps the control it is given and adds none; obstacles; the
+//! feet above the floor always), the plants ([`FOOT_WEIGHT`]), the squared distance to the decoded joints
 //! (the nearest rigid body, [`KEEP_WEIGHT`]) and the squared second difference of the change
 //! ([`SMOOTH_WEIGHT`]): a foot pulled onto its plant takes its neighbouring frames with it
 //! instead of popping in and out. Frame 0's root keeps its horizontal position, so the features
@@ -36,6 +37,7 @@
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use maskcontrol_motion::skeleton::{LEFT_FOOT_JOINTS, NUM_JOINTS, PARENTS, RIGHT_FOOT_JOINTS};
+use maskcontrol_motion::ControlTargets;
 use serde::{Deserialize, Serialize};
 
 use crate::lbfgs::minimize_lbfgs;
@@ -75,7 +77,8 @@ impl BodySettings {
     }
 }
 
-/// The targets' weight in this stage, over the request's: a target wins over a plant.
+/// The targeted joints' weight in this stage (holding them where they came in), over the
+/// request's: a target wins over a plant.
 pub const TARGET_BOOST: f64 = 100.0;
 
 /// Weight of the foot plants, beside the targets' 1 (both mean squared metres).
@@ -443,7 +446,11 @@ pub fn settle_body(
     let decoded_bones = bone_lengths(&joints).autodiff();
     // The feet stay above the floor whatever the request says; the bones are the
     // parametrisation's (rigid) or kept at their decoded lengths.
+    // The targeted joints stay where they came in (on their targets after Logits Optimization,
+    // wherever the regularizer or the text put them without it): this stage keeps the control
+    // it is given and adds none, so `--preset off` still measures the regularizer alone.
     let stage_objective = Objective {
+        targets: ControlTargets::new(joints.clone(), objective.targets.mask.clone()),
         floor: vec![true; b],
         weights: objective
             .weights
@@ -502,7 +509,6 @@ pub fn settle_body(
 mod tests {
     use super::*;
     use crate::Preset;
-    use maskcontrol_motion::ControlTargets;
 
     /// A walk-like motion of `frames` frames: HumanML3D's rest pose moving forward 1 cm per
     /// frame, every other bone stretched by up to 6 % from frame to frame, the toes sliding
@@ -541,12 +547,13 @@ mod tests {
         let frames = 30;
         let joints = Tensor::<4>::from_data(TensorData::new(stretchy(frames), [1, frames, NUM_JOINTS, 3]), &device);
         assert!(range_of_bones(&joints) > 0.02, "the input stretches");
-        // The right wrist at a point near where it is at frame 15; the left toe down over frames
-        // 5..20 (the contact feature on) while it slides with the body.
+        // The right wrist on a target at frame 15 (where the motion has it, as after Logits
+        // Optimization); the left toe down over frames 5..20 (the contact feature on) while it
+        // slides with the body.
         let mut p = vec![0f32; frames * NUM_JOINTS * 3];
         let mut m = vec![false; frames * NUM_JOINTS];
         let wrist = host(joints.clone().slice([0..1, 15..16, 21..22, 0..3]));
-        let goal = [wrist[0] + 0.03, wrist[1] + 0.02, wrist[2]];
+        let goal = [wrist[0], wrist[1], wrist[2]];
         p[(15 * NUM_JOINTS + 21) * 3..][..3].copy_from_slice(&goal);
         m[15 * NUM_JOINTS + 21] = true;
         let targets = ControlTargets::new(
@@ -561,6 +568,8 @@ mod tests {
         let (settled, report) = settle_body(joints.clone(), contacts, &objective, &settings, &config, &mut |_| {});
         assert!(range_of_bones(&settled) < 1e-4, "rigid: {}", range_of_bones(&settled));
         assert!(report.terms[0].worst_target_m < 0.01, "the target holds: {:?}", report.terms[0]);
+        let held = host(settled.clone().slice([0..1, 15..16, 21..22, 0..3]));
+        assert!((0..3).map(|i| (held[i] - goal[i]).powi(2)).sum::<f32>().sqrt() < 0.01, "{held:?} {goal:?}");
         let toe = host(settled.clone().slice([0..1, 5..20, 10..11, 0..3]));
         let drift = toe.chunks(3).map(|q| ((q[0] - toe[0]).powi(2) + (q[2] - toe[2]).powi(2)).sqrt()).fold(0f32, f32::max);
         assert!(drift < 0.01, "the planted toe holds its place: {drift} m");

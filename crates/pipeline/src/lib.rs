@@ -19,6 +19,7 @@
 //! reverse.
 
 pub mod control_file;
+pub mod feasibility;
 pub mod generator;
 pub mod home;
 pub mod lengths;

@@ -31,7 +31,15 @@ pub struct ControlReport {
     pub iterations: Iterations,
     pub seconds: Seconds,
     pub metrics: Metrics,
+    /// What in the request a body cannot do ([`crate::feasibility::beyond_a_body`]).
+    pub beyond_a_body: Vec<String>,
+    /// The targets left farther than 1 cm, each as "joint at frame F: E cm": with the body
+    /// stage on, those it gave up to keep the body whole (the weights decide which wins).
+    pub given_up: Vec<String>,
 }
+
+/// A target farther than this (m) counts as given up.
+pub const GIVEN_UP_M: f64 = 0.01;
 
 /// A target and where the motion put its joint.
 #[derive(Clone, Debug, Serialize)]
@@ -119,7 +127,7 @@ impl ControlReport {
     /// The report of `joints` (in `control`'s frame) generated as `run` says.
     pub(crate) fn new(control: &ControlInput, joints: &Joints, optimization: &OptimizationConfig, run: Run) -> Self {
         let targets = joint_targets(control);
-        let reached = targets
+        let reached: Vec<Reached> = targets
             .iter()
             .map(|t| {
                 let position = joints.frames[t.frame][t.joint];
@@ -134,6 +142,11 @@ impl ControlReport {
             .collect();
         let at = |threshold: f64| control_errors(joints, &targets, threshold, Averaging::PerFrame);
         let (e50, e20) = (at(0.5), at(0.2));
+        let given_up = reached
+            .iter()
+            .filter(|r| r.error_m > GIVEN_UP_M)
+            .map(|r| format!("{} at frame {}: {:.1} cm", r.joint, r.frame, r.error_m * 100.0))
+            .collect();
         Self {
             text: run.text,
             frames: run.frames,
@@ -151,6 +164,8 @@ impl ControlReport {
                 floor: run.terms.floor,
                 bones_mse: run.terms.bones,
             },
+            beyond_a_body: crate::feasibility::beyond_a_body(control, FPS),
+            given_up,
             iterations: run.iterations,
             seconds: run.seconds,
             metrics: Metrics {
