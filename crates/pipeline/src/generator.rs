@@ -55,6 +55,9 @@ pub struct ControlledMotion {
     pub final_trace: ErrorTrace,
     /// What each unmasking step's logits gave (empty unless [`Generator::with_step_trace`]).
     pub step_trace: StepTrace,
+    /// With the body stage on, the motion as decoded before it (features and joints, in the
+    /// same frame): the paper's method, for the evaluation's row without the stage.
+    pub decoded: Option<(Features, Joints)>,
 }
 
 /// Requests per forward pass: they do not influence each other, this only bounds memory.
@@ -244,6 +247,11 @@ impl Generator {
                 0 => (raw, StageReport::default()),
                 _ => polish_features(raw, &objective, optimization, &mut *progress),
             };
+            let decoded = match optimization.body.is_on() {
+                true => Some(self.crop(floats(raw.clone())?, &objective.lengths)?),
+                false => None,
+            };
+            let mut decoded = decoded.into_iter().flatten();
             let (settled, body) = self.settle_batch(raw, &objective, optimization, &mut *progress)?;
             let terms = body.terms;
             let share = 1.0 / chunk.len() as f64;
@@ -281,6 +289,7 @@ impl Generator {
                     report,
                     final_trace: last.traces.get(k).cloned().unwrap_or_default(),
                     step_trace: step_traces.next().unwrap_or_default(),
+                    decoded: decoded.next().map(|f| (in_frame_of(recover_from_ric_host(&f), offsets[first + k]), f)).map(|(j, f)| (f, j)),
                 });
             }
         }

@@ -271,6 +271,9 @@ pub struct Report {
     /// With the model's control: the regularizer when the folder has one, and the optimisation.
     pub controlled: Vec<Errors>,
     pub controlled_summary: Summary,
+    /// The controlled row's motions as decoded, before the body stage (when it ran): the
+    /// paper's method on the same generations.
+    pub decoded_summary: Option<Summary>,
     /// The controlled row's errors against final-latent updates (with a final optimisation).
     pub convergence: Option<Convergence>,
     /// The base alone (no regularizer, no optimisation), when asked for.
@@ -449,9 +452,22 @@ pub fn run(
         }
         None => None,
     };
-    type Measured = (Summary, Vec<Errors>, Vec<ErrorTrace>, Option<StepTraceMeans>);
+    type Measured = (Summary, Vec<Errors>, Vec<ErrorTrace>, Option<StepTraceMeans>, Option<Summary>);
     let mut measure = |regularize: bool, optimization: &OptimizationConfig| -> Result<Measured> {
         let motions = generator.generate_controlled(&requests, &controls, config, regularize, optimization, &mut *progress)?;
+        // The same motions as decoded, before the body stage (when it ran).
+        let decoded: Option<Vec<(&(Features, Joints), f64)>> =
+            motions.iter().map(|m| m.decoded.as_ref().map(|d| (d, m.report.seconds.total - m.report.seconds.body))).collect();
+        let decoded_summary = decoded.map(|d| {
+            let per_case: Vec<Errors> = d
+                .iter()
+                .zip(&motions)
+                .zip(&controls)
+                .map(|(((d, seconds), m), c)| Errors { iterations: m.report.iterations.total, seconds: *seconds, ..errors(c, &d.1) })
+                .collect();
+            let features: Vec<Features> = d.iter().map(|(d, _)| d.0.clone()).collect();
+            summary(&cases, &per_case, reference.as_ref().map(|r| r.scores(&features)))
+        });
         let traces = motions.iter().map(|m| m.final_trace.clone()).collect();
         let steps: Vec<StepTrace> = motions.iter().map(|m| m.step_trace.clone()).collect();
         let features: Vec<Features> = motions.iter().map(|m| m.features.clone()).collect();
@@ -460,12 +476,13 @@ pub fn run(
             .zip(&controls)
             .map(|(m, c)| Errors { iterations: m.report.iterations.total, seconds: m.report.seconds.total, ..errors(c, &m.joints) })
             .collect();
-        Ok((summary(&cases, &per_case, reference.as_ref().map(|r| r.scores(&features))), per_case, traces, StepTraceMeans::of(&steps)))
+        let scores = reference.as_ref().map(|r| r.scores(&features));
+        Ok((summary(&cases, &per_case, scores), per_case, traces, StepTraceMeans::of(&steps), decoded_summary))
     };
-    let (controlled_summary, controlled, traces, controlled_steps) = measure(regularize, optimization)?;
+    let (controlled_summary, controlled, traces, controlled_steps, decoded_summary) = measure(regularize, optimization)?;
     let convergence = Convergence::of(&traces, optimization.final_iters);
     let (base_summary, base, base_steps) = match with_base {
-        true => measure(false, &OptimizationConfig::off()).map(|(s, e, _, t)| (Some(s), Some(e), t))?,
+        true => measure(false, &OptimizationConfig::off()).map(|(s, e, _, t, _)| (Some(s), Some(e), t))?,
         false => (None, None, None),
     };
     let step_trace = controlled_steps.map(|controlled| StepTraceRows { controlled, base: base_steps });
@@ -482,6 +499,7 @@ pub fn run(
         seed,
         optimization: *optimization,
         controlled_summary,
+        decoded_summary,
         convergence,
         base_summary,
         ground_truth_summary,
