@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Issue 38: realism of text-only generation on test captions, beside the ground truth.
+"""Issue 38: realism of text-only generation on test captions, beside the ground truth and the
+tokenizer's reconstruction of it.
 
 Picks N test clips (seeded, 40+ frames), writes `caption#frames` prompts (each clip's first
 caption at its own length, capped at 196), runs `maskcontrol generate --prompts` with and
@@ -39,7 +40,7 @@ def bones(j):
 
 ids = [l.strip() for l in open(f"{DATA}/test.txt") if l.strip()]
 random.Random(38).shuffle(ids)
-prompts, truth = [], []
+prompts, truth, clips = [], [], []
 for i in ids:
     j = np.load(f"{DATA}/new_joints/{i}.npy")
     if len(j) < 40:
@@ -48,12 +49,21 @@ for i in ids:
     cap = open(f"{DATA}/texts/{i}.txt").readline().split("#")[0].strip()
     prompts.append(f"{cap}#{frames}")
     truth.append(j[:frames])
+    clips.append(i)
     if len(prompts) == N:
         break
 
 rows = {"ground truth": [(skating(j), *bones(j)) for j in truth]}
 line = re.compile(r"foot skating ([\d.]+), bone-length range ([\d.]+) cm mean / ([\d.]+) cm worst")
 with tempfile.TemporaryDirectory() as work:
+    recon = []
+    for i, j in zip(clips, truth):
+        out = os.path.join(work, "rec.npy")
+        subprocess.run([BIN, "vq", "reconstruct", "--features", f"{DATA}/new_joint_vecs/{i}.npy", "--out", out],
+                       capture_output=True, text=True, check=True)
+        r = np.load(out)[:len(j)]
+        recon.append((skating(r), *bones(r)))
+    rows["tokenizer reconstruction"] = recon
     path = os.path.join(work, "prompts.txt")
     open(path, "w").write("\n".join(prompts) + "\n")
     for name, flags in [("decoded (--body-iters 0)", ["--body-iters", "0"]), ("body stage (default)", [])]:

@@ -265,20 +265,15 @@ fn bvh_export_reads_back_with_our_importer() {
     assert!(!dir.join("bad.bvh").exists());
     // generate --bvh writes one next to the motion.
     let encoder = text_encoder();
+    let wave = |out: &std::path::Path, extra: &[&str]| {
+        let mut args = vec!["generate", "--text", "a person waves", "--length", "80", "--bvh", "--text-encoder", path_str(&encoder)];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--out", path_str(out)]);
+        let o = maskcontrol(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+    };
     let gen = dir.join("gen");
-    let o = maskcontrol(&[
-        "generate",
-        "--text",
-        "a person waves",
-        "--length",
-        "80",
-        "--bvh",
-        "--text-encoder",
-        path_str(&encoder),
-        "--out",
-        path_str(&gen),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    wave(&gen, &[]);
     let bvh = maskcontrol_data::bvh::Bvh::parse(&std::fs::read_to_string(gen.join("motion.bvh")).unwrap()).unwrap();
     assert_eq!(bvh.num_frames(), 80);
     // The body stage (on by default) makes the skeleton rigid: the BVH reproduces joints.npy
@@ -304,20 +299,6 @@ fn bvh_export_reads_back_with_our_importer() {
     let (bvh_worst, features_worst) = worst_of(&gen);
     assert!(bvh_worst < 1e-3 && features_worst < 1e-4, "BVH {bvh_worst} m, features {features_worst} m from joints.npy");
     let raw = dir.join("raw");
-    let o = maskcontrol(&[
-        "generate",
-        "--text",
-        "a person waves",
-        "--length",
-        "80",
-        "--bvh",
-        "--body-iters",
-        "0",
-        "--text-encoder",
-        path_str(&encoder),
-        "--out",
-        path_str(&raw),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    wave(&raw, &["--body-iters", "0"]);
     assert!(worst_of(&raw).0 > 0.01, "the decoder's own skeleton stretches: {:?}", worst_of(&raw));
 }

@@ -279,6 +279,8 @@ pub struct Report {
     /// The base alone (no regularizer, no optimisation), when asked for.
     pub base: Option<Vec<Errors>>,
     pub base_summary: Option<Summary>,
+    /// The base's motions as decoded, before the body stage.
+    pub base_decoded_summary: Option<Summary>,
     /// The clips' own motions (control errors 0 up to rounding), with an evaluator.
     pub ground_truth_summary: Option<Summary>,
     /// The clips' own motions against the captions shifted by one case (a negative control:
@@ -481,9 +483,9 @@ pub fn run(
     };
     let (controlled_summary, controlled, traces, controlled_steps, decoded_summary) = measure(regularize, optimization)?;
     let convergence = Convergence::of(&traces, optimization.final_iters);
-    let (base_summary, base, base_steps) = match with_base {
-        true => measure(false, &OptimizationConfig::off()).map(|(s, e, _, t, _)| (Some(s), Some(e), t))?,
-        false => (None, None, None),
+    let (base_summary, base, base_steps, base_decoded_summary) = match with_base {
+        true => measure(false, &OptimizationConfig::off()).map(|(s, e, _, t, d)| (Some(s), Some(e), t, d))?,
+        false => (None, None, None, None),
     };
     let step_trace = controlled_steps.map(|controlled| StepTraceRows { controlled, base: base_steps });
     let (ground_truth_summary, shuffled_ground_truth) = match &reference {
@@ -502,6 +504,7 @@ pub fn run(
         decoded_summary,
         convergence,
         base_summary,
+        base_decoded_summary,
         ground_truth_summary,
         shuffled_ground_truth,
         step_trace,

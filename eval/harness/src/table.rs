@@ -336,11 +336,13 @@ pub fn evaluate(
             )?;
             let repeat = (settings.repeats > 1).then_some(r);
             let decoded_name = format!("{control_name}, no body stage");
+            let base_decoded_name = format!("{base_name}, no body stage");
             let named = [
                 ("ground truth", report.ground_truth_summary.as_ref()),
                 (control_name.as_str(), Some(&report.controlled_summary)),
                 (decoded_name.as_str(), report.decoded_summary.as_ref()),
                 (base_name.as_str(), report.base_summary.as_ref()),
+                (base_decoded_name.as_str(), report.base_decoded_summary.as_ref()),
             ];
             for (name, summary) in named.into_iter().filter_map(|(n, s)| s.map(|s| (n, s))) {
                 observe(Event::Row { protocol, clips, name, repeat, summary });
