@@ -14,13 +14,13 @@ import sys
 from statistics import mean
 
 FOLDER = sys.argv[1] if len(sys.argv) > 1 else "docs/results/issue38"
-COLUMNS = ["Foot skating", "FID", "R@3", "Matching", "Avg. Err. (cm)", "Traj. / Loc. Err.",
+COLUMNS = ["Foot skating", "FID", "R@1", "R@3", "Matching", "Avg. Err. (cm)", "Traj. / Loc. Err.",
            "Bone range mean / worst (cm)", "Below floor (cm)", "Standing toes (cm)", "Jerk (m/s³)"]
 
 
 def values(row):
     r = row.get("realism") or {}
-    return [row["foot_skating_ratio"], row["fid"], row["r_precision_top3"], row["matching_score"],
+    return [row["foot_skating_ratio"], row["fid"], row["r_precision_top1"], row["r_precision_top3"], row["matching_score"],
             100 * row["avg_err_m"], (row["traj_err_50cm"], row["loc_err_50cm"]),
             (100 * r.get("bone_range_mean_m", float("nan")), 100 * r.get("bone_range_worst_m", float("nan"))),
             100 * r.get("penetration_worst_m", float("nan")), 100 * r.get("float_m", float("nan")), r.get("jerk", float("nan"))]
@@ -36,18 +36,18 @@ def cell(samples, digits):
     return text + (f" ± {shown}" if len(samples) > 1 and float(shown) > 0 else "")
 
 
-DIGITS = [3, 3, 3, 3, 3, 3, 2, 2, 2, 0]
+DIGITS = [3, 3, 3, 3, 3, 3, 3, 2, 2, 2, 0]
 
 
 def table(title, groups):
     """groups: [(protocol, label, [row per seed])]"""
     print(f"\n{title}\n")
-    print("| Protocol | Row | Seeds | " + " | ".join(COLUMNS) + " |")
-    print("|---|---|---:|" + "---:|" * len(COLUMNS))
+    print("| Protocol | Row | Clips | Seeds | " + " | ".join(COLUMNS) + " |")
+    print("|---|---|---:|---:|" + "---:|" * len(COLUMNS))
     for protocol, label, rows in groups:
         vals = [values(r) for r in rows]
         cells = [cell([v[i] for v in vals], DIGITS[i]) for i in range(len(COLUMNS))]
-        print(f"| {protocol} | {label} | {len(rows)} | " + " | ".join(cells) + " |")
+        print(f"| {protocol} | {label} | {rows[0]['clips']} | {len(rows)} | " + " | ".join(cells) + " |")
 
 
 def load(path):
@@ -71,14 +71,42 @@ for protocol in ["pelvis", "cross"]:
         groups.append((protocol, "accurate, `--body-iters 0`", [r["regularizer + accurate"] for r in off]))
 table("Test split, 100 clips per protocol, `accurate` with the regularizer:", groups)
 
-# Item 1: each preset, with and without the body stage, on the same clips.
-groups = []
-for path in sorted(glob.glob(f"{FOLDER}/sources-pelvis-*.json"), key=lambda p: ["off", "fast", "balanced", "accurate", "paper-accurate"].index(
-        re.match(r"sources-pelvis-([\w-]+?)-\d+-seed", os.path.basename(p))[1])):
-    rows = load(path)
-    for name, row in rows.items():
-        if name == "ground truth" and groups:
+# Item 1: each preset, with and without the body stage, on the same clips (seeds averaged).
+ORDER = ["off", "fast", "balanced", "accurate", "paper-accurate"]
+by_preset = {}
+for path in glob.glob(f"{FOLDER}/sources-pelvis-*.json"):
+    m = re.match(r"sources-pelvis-([\w-]+?)-(\d+)-seed(\d+)\.json", os.path.basename(path))
+    by_preset.setdefault(m[1], []).append(load(path))
+groups, truths = [], set()
+for preset in sorted(by_preset, key=ORDER.index):
+    runs = by_preset[preset]
+    for name in runs[0]:
+        clips = runs[0][name]["clips"]
+        if name == "ground truth" and clips in truths:
             continue
-        groups.append(("pelvis", name, [row]))
+        truths.add(clips) if name == "ground truth" else None
+        groups.append(("pelvis", name, [r[name] for r in runs if name in r]))
 if groups:
-    table(f"Test split, pelvis protocol, {groups[0][2][0]['clips']} clips, seed 0, every preset:", groups)
+    table("Test split, pelvis protocol (the first N clips of one fixed shuffle), every preset:", groups)
+
+# Text only (scripts/realism-text-only.py).
+for path in sorted(glob.glob(f"{FOLDER}/text-only-*.json")):
+    report = json.load(open(path))
+    print(f"\nText only, {report['captions']} test captions ({os.path.basename(path)}):\n")
+    print("| Row | Foot skating | Bone range mean / worst (cm) | Worst bone range of any motion (cm) |")
+    print("|---|---:|---:|---:|")
+    for name, r in report["rows"].items():
+        worst = r.get("bone_range_worst_max_m")
+        worst = f"{100 * worst:.2f}" if worst is not None else ""
+        print(f"| {name} | {r['foot_skating_ratio']:.3f} | {100 * r['bone_range_mean_m']:.2f} / {100 * r['bone_range_worst_m']:.2f} | {worst} |")
+
+# Which part of the stage moves the text-motion metrics: the regularizer alone (`--preset off`)
+# with parts of the stage switched off, beside the full stage's and no stage's rows above.
+groups = []
+for part, flags in [("rederive", "--no-foot-lock --no-rigid"), ("rigid", "--no-foot-lock"), ("feet", "--no-rigid")]:
+    for path in sorted(glob.glob(f"{FOLDER}/ablation-{part}-pelvis-off-*-seed*.json")):
+        for name, row in load(path).items():
+            if name != "ground truth" and "no body stage" not in name:
+                groups.append(("pelvis", f"{name} (`{flags}`)", [row]))
+if groups:
+    table("The stage's parts, the regularizer alone, 200 pelvis test clips, seed 0:", groups)

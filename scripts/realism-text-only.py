@@ -3,8 +3,9 @@
 tokenizer's reconstruction of it.
 
 Picks N test clips (seeded, 40+ frames), writes `caption#frames` prompts (each clip's first
-caption at its own length, capped at 196), runs `maskcontrol generate --prompts` with and
-without the body stage, and reads each motion's realism line from its output; the ground
+caption at its own length, capped at 196), runs `maskcontrol generate --prompts` without the
+body stage (the default sampler and MoMask's, which decodes sampled codes instead of the
+expectation) and with it, and reads each motion's realism line from its output; the ground
 truth's figures come from the same clips' joints, computed here with the same definitions as
 eval/metrics/src/{control,realism}.rs.
 
@@ -66,8 +67,11 @@ with tempfile.TemporaryDirectory() as work:
     rows["tokenizer reconstruction"] = recon
     path = os.path.join(work, "prompts.txt")
     open(path, "w").write("\n".join(prompts) + "\n")
-    for name, flags in [("decoded (--body-iters 0)", ["--body-iters", "0"]), ("body stage (default)", [])]:
-        out = subprocess.run([BIN, "generate", "--prompts", path, "--out", os.path.join(work, name[:4])] + flags,
+    runs = [("decoded (--body-iters 0)", ["--body-iters", "0"]),
+            ("decoded, codes sampled (--sampling ids --body-iters 0)", ["--sampling", "ids", "--body-iters", "0"]),
+            ("body stage (default)", [])]
+    for k, (name, flags) in enumerate(runs):
+        out = subprocess.run([BIN, "generate", "--prompts", path, "--out", os.path.join(work, str(k))] + flags,
                              capture_output=True, text=True, check=True).stderr
         rows[name] = [(float(a), float(b) / 100, float(c) / 100) for a, b, c in line.findall(out)]
 
@@ -76,7 +80,8 @@ print("|---|---:|---:|---:|")
 summary = {}
 for name, v in rows.items():
     a = np.array(v)
-    summary[name] = {"motions": len(a), "foot_skating_ratio": a[:, 0].mean(), "bone_range_mean_m": a[:, 1].mean(), "bone_range_worst_m": a[:, 2].mean()}
+    summary[name] = {"motions": len(a), "foot_skating_ratio": a[:, 0].mean(), "bone_range_mean_m": a[:, 1].mean(), "bone_range_worst_m": a[:, 2].mean(),
+                     "bone_range_worst_max_m": a[:, 2].max()}
     print(f"| {name} | {a[:, 0].mean():.3f} | {a[:, 1].mean() * 100:.2f} | {a[:, 2].mean() * 100:.2f} |")
 if OUT:
     json.dump({"captions": N, "rows": summary}, open(OUT, "w"), indent=2)
