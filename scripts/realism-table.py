@@ -101,9 +101,9 @@ for path in sorted(glob.glob(f"{FOLDER}/text-only-*.json")):
         print(f"| {name} | {r['foot_skating_ratio']:.3f} | {100 * r['bone_range_mean_m']:.2f} / {100 * r['bone_range_worst_m']:.2f} | {worst} |")
 
 # Which part of the stage moves the text-motion metrics: the regularizer alone (`--preset off`)
-# with parts of the stage switched off, beside the full stage's and no stage's rows above.
+# with one part of the stage switched off (both off is no stage), beside the rows above.
 groups = []
-for part, flags in [("rederive", "--no-foot-lock --no-rigid"), ("rigid", "--no-foot-lock"), ("feet", "--no-rigid")]:
+for part, flags in [("rigid", "--no-foot-lock"), ("feet", "--no-rigid")]:
     for path in sorted(glob.glob(f"{FOLDER}/ablation-{part}-pelvis-off-*-seed*.json")):
         for name, row in load(path).items():
             if name != "ground truth" and "no body stage" not in name:

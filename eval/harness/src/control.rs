@@ -276,7 +276,8 @@ pub struct Report {
     pub decoded_summary: Option<Summary>,
     /// The controlled row's errors against final-latent updates (with a final optimisation).
     pub convergence: Option<Convergence>,
-    /// The base alone (no regularizer, no optimisation), when asked for.
+    /// The base alone (no regularizer, no optimisation, the controlled row's body stage), when
+    /// asked for.
     pub base: Option<Vec<Errors>>,
     pub base_summary: Option<Summary>,
     /// The base's motions as decoded, before the body stage.
@@ -484,7 +485,9 @@ pub fn run(
     let (controlled_summary, controlled, traces, controlled_steps, decoded_summary) = measure(regularize, optimization)?;
     let convergence = Convergence::of(&traces, optimization.final_iters);
     let (base_summary, base, base_steps, base_decoded_summary) = match with_base {
-        true => measure(false, &OptimizationConfig::off()).map(|(s, e, _, t, d)| (Some(s), Some(e), t, d))?,
+        // No control, but the same body stage as the controlled row.
+        true => measure(false, &OptimizationConfig { body: optimization.body, ..OptimizationConfig::off() })
+            .map(|(s, e, _, t, d)| (Some(s), Some(e), t, d))?,
         false => (None, None, None, None),
     };
     let step_trace = controlled_steps.map(|controlled| StepTraceRows { controlled, base: base_steps });
