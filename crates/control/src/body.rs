@@ -46,7 +46,7 @@ use crate::stage::{Evaluated, Progress, StageReport};
 use crate::{LbfgsSettings, OptimizationConfig, Weights};
 
 /// What the body stage does.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct BodySettings {
     /// One length per bone for the whole motion.
@@ -55,21 +55,29 @@ pub struct BodySettings {
     pub foot_lock: bool,
     /// L-BFGS passes at most (each a forward and backward of the joints alone, no decoder).
     pub iters: usize,
+    /// Weight of the motion's own jerk (its mean square, in units of [`JERK_SCALE`]): 0 (the
+    /// default) leaves the optimisation's high-frequency wobble; 0.03 brings the val split's
+    /// jerk to the data's (docs/results/realism.md, "Smoothness").
+    pub smoothness: f64,
 }
+
+/// The jerk term's unit: (1000 m/s³)², so that weight 1 makes a motion shaking at the data's
+/// jerk (60-100 m/s³) cost about as much as a target 1 mm off.
+pub const JERK_SCALE: f64 = 1e-6;
 
 /// The stage's default budget (docs/results/realism.md).
 pub const BODY_ITERS: usize = 150;
 
 impl Default for BodySettings {
     fn default() -> Self {
-        Self { rigid: true, foot_lock: true, iters: BODY_ITERS }
+        Self { rigid: true, foot_lock: true, iters: BODY_ITERS, smoothness: 0.0 }
     }
 }
 
 impl BodySettings {
     /// The stage off: the decoded joints as they are.
     pub fn off() -> Self {
-        Self { rigid: false, foot_lock: false, iters: 0 }
+        Self { rigid: false, foot_lock: false, iters: 0, smoothness: 0.0 }
     }
 
     pub fn is_on(&self) -> bool {
@@ -484,6 +492,12 @@ pub fn settle_body(
         let smooth = per_sample(accel.square() * valid.clone().narrow(1, 2, frames - 2))
             / (valid_count.clone() * (NUM_JOINTS * 3) as f64).clamp_min(1.0);
         let mut loss = evaluation.loss + feet * FOOT_WEIGHT + keep * KEEP_WEIGHT + smooth * SMOOTH_WEIGHT;
+        if settings.smoothness > 0.0 && frames > 3 {
+            let jerk = third_difference(p.clone()).mul_scalar(FPS.powi(3));
+            let jerk = per_sample(jerk.square() * valid.clone().narrow(1, 3, frames - 3))
+                / (valid_count.clone() * (NUM_JOINTS * 3) as f64).clamp_min(1.0);
+            loss = loss + jerk * (settings.smoothness * JERK_SCALE);
+        }
         if !settings.rigid {
             let bone_weights: Vec<f32> = objective.weights.iter().map(|w| w.bones as f32).collect();
             let bone_weights = Tensor::<1>::from_data(TensorData::new(bone_weights, [b]), &device).autodiff();
@@ -503,6 +517,13 @@ pub fn settle_body(
     let run = OptimizationConfig { tolerance: None, ..*config };
     let (x, report) = minimize_lbfgs(start, settings.iters, &run, &lbfgs, &stage_objective, pass, progress);
     (to_joints(x, &rigid), report)
+}
+
+/// `x[t + 3] - 3 x[t + 2] + 3 x[t + 1] - x[t]` along the frames (dimension 1).
+fn third_difference(x: Tensor<4>) -> Tensor<4> {
+    let f = x.dims()[1];
+    let at = |k: usize| x.clone().narrow(1, k, f - 3);
+    at(3) - at(2).mul_scalar(3.0) + at(1).mul_scalar(3.0) - at(0)
 }
 
 #[cfg(test)]
@@ -600,5 +621,33 @@ mod tests {
             &mut |_| {},
         );
         assert_eq!((same - joints).abs().max().into_scalar::<f32>(), 0.0);
+    }
+
+    #[test]
+    fn smoothness_takes_the_shake_out() {
+        let device = Device::flex();
+        let frames = 24;
+        // The walk-like motion with every joint shaking 1 cm from frame to frame.
+        let v: Vec<f32> = stretchy(frames)
+            .iter()
+            .enumerate()
+            .map(|(i, x)| x + if (i / (NUM_JOINTS * 3)).is_multiple_of(2) { 0.01 } else { -0.01 })
+            .collect();
+        let joints = Tensor::<4>::from_data(TensorData::new(v, [1, frames, NUM_JOINTS, 3]), &device);
+        let objective = Objective::targets(
+            ControlTargets::new(
+                Tensor::zeros([1, frames, NUM_JOINTS, 3], &device),
+                Tensor::<3>::zeros([1, frames, NUM_JOINTS], &device).equal_elem(1.0),
+            ),
+            vec![frames],
+        );
+        let jerk = |smoothness: f64| {
+            let settings = BodySettings { iters: 60, smoothness, ..BodySettings::default() };
+            let contacts = Tensor::zeros([1, frames, 4], &device);
+            let (out, _) = settle_body(joints.clone(), contacts, &objective, &settings, &OptimizationConfig::off(), &mut |_| {});
+            third_difference(out).abs().mean().into_scalar::<f32>()
+        };
+        let (rough, smooth) = (jerk(0.0), jerk(1.0));
+        assert!(smooth < 0.3 * rough, "jerk {rough} -> {smooth}");
     }
 }
