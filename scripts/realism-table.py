@@ -57,7 +57,7 @@ def load(path):
 # The must-show runs: body stage vs `--body-iters 0`, seeded.
 runs = {}
 for path in sorted(glob.glob(f"{FOLDER}/test-*-seed*.json")):
-    m = re.match(r"test-(\w+)-(body|off)-seed(\d+)\.json", os.path.basename(path))
+    m = re.match(r"test-(\w+)-(body|off|smooth0\.03)-seed(\d+)\.json", os.path.basename(path))
     if m:
         runs.setdefault((m[1], m[2]), []).append(load(path))
 groups = []
@@ -69,6 +69,9 @@ for protocol in ["pelvis", "cross"]:
     groups.append((protocol, "accurate + body stage (default)", [r["regularizer + accurate"] for r in body]))
     if off:
         groups.append((protocol, "accurate, `--body-iters 0`", [r["regularizer + accurate"] for r in off]))
+    smooth = runs.get((protocol, "smooth0.03"), [])
+    if smooth:
+        groups.append((protocol, "accurate + body stage, `--body-smoothness 0.03`", [r["regularizer + accurate"] for r in smooth]))
 table("Test split, 100 clips per protocol, `accurate` with the regularizer:", groups)
 
 # Item 1: each preset, with and without the body stage, on the same clips (seeds averaged).

@@ -101,9 +101,10 @@ pub struct OptimizationArgs {
     #[arg(long)]
     pub body_iters: Option<usize>,
     /// Weight of the motion's own jerk in the body stage: smooths the shake the optimisation
-    /// leaves (0.03 brings the val split's jerk to the data's at +0.002 FID; ours) [default: 0].
-    #[arg(long, default_value_t = 0.0, value_parser = non_negative)]
-    pub body_smoothness: f64,
+    /// leaves (ours; the default brings the jerk to the data's at +0.001 FID; 0: off)
+    /// [default: 0.03].
+    #[arg(long, value_parser = non_negative)]
+    pub body_smoothness: Option<f64>,
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -159,7 +160,7 @@ impl OptimizationArgs {
             rigid: !self.no_rigid,
             foot_lock: !self.no_foot_lock,
             iters: self.body_iters.unwrap_or(on.iters),
-            smoothness: self.body_smoothness,
+            smoothness: self.body_smoothness.unwrap_or(on.smoothness),
         }
     }
 }

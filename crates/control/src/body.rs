@@ -55,9 +55,9 @@ pub struct BodySettings {
     pub foot_lock: bool,
     /// L-BFGS passes at most (each a forward and backward of the joints alone, no decoder).
     pub iters: usize,
-    /// Weight of the motion's own jerk (its mean square, in units of [`JERK_SCALE`]): 0 (the
-    /// default) leaves the optimisation's high-frequency wobble; 0.03 brings the val split's
-    /// jerk to the data's (docs/results/realism.md, "Smoothness").
+    /// Weight of the motion's own jerk (its mean square, in units of [`JERK_SCALE`]): 0 leaves
+    /// the optimisation's high-frequency wobble; [`BODY_SMOOTHNESS`] brings the jerk to the
+    /// data's (docs/results/realism.md, "Smoothness").
     pub smoothness: f64,
 }
 
@@ -67,10 +67,13 @@ pub const JERK_SCALE: f64 = 1e-6;
 
 /// The stage's default budget (docs/results/realism.md).
 pub const BODY_ITERS: usize = 150;
+/// The default weight of the motion's jerk: the data's jerk on val and test at +0.001 FID
+/// (docs/results/realism.md, "Smoothness").
+pub const BODY_SMOOTHNESS: f64 = 0.03;
 
 impl Default for BodySettings {
     fn default() -> Self {
-        Self { rigid: true, foot_lock: true, iters: BODY_ITERS, smoothness: 0.0 }
+        Self { rigid: true, foot_lock: true, iters: BODY_ITERS, smoothness: BODY_SMOOTHNESS }
     }
 }
 

@@ -30,7 +30,7 @@ mod optimize;
 mod polish;
 mod stage;
 
-pub use body::{settle_body, BodySettings, BODY_ITERS};
+pub use body::{settle_body, BodySettings, BODY_ITERS, BODY_SMOOTHNESS};
 pub use config::{AdamSettings, OptimizationConfig, Preset, ACCURATE_HANDOVER_M};
 pub use lbfgs::LbfgsSettings;
 pub use objective::{Objective, Sphere, TermValues, Weights};
