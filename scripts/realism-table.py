@@ -66,12 +66,12 @@ for protocol in ["pelvis", "cross"]:
     if not body:
         continue
     groups.append((protocol, "ground truth", [r["ground truth"] for r in body]))
-    groups.append((protocol, "accurate + body stage (default)", [r["regularizer + accurate"] for r in body]))
-    if off:
-        groups.append((protocol, "accurate, `--body-iters 0`", [r["regularizer + accurate"] for r in off]))
     smooth = runs.get((protocol, "smooth0.03"), [])
     if smooth:
-        groups.append((protocol, "accurate + body stage, `--body-smoothness 0.03`", [r["regularizer + accurate"] for r in smooth]))
+        groups.append((protocol, "accurate + body stage (default, smoothness 0.03)", [r["regularizer + accurate"] for r in smooth]))
+    groups.append((protocol, "accurate + body stage, `--body-smoothness 0`", [r["regularizer + accurate"] for r in body]))
+    if off:
+        groups.append((protocol, "accurate, `--body-iters 0`", [r["regularizer + accurate"] for r in off]))
 table("Test split, 100 clips per protocol, `accurate` with the regularizer:", groups)
 
 # Item 1: each preset, with and without the body stage, on the same clips (seeds averaged).
