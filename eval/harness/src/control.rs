@@ -9,7 +9,7 @@
 
 use maskcontrol_control::{ErrorTrace, OptimizationConfig, StepTrace};
 use maskcontrol_data::humanml3d::{Dataset, Split};
-use maskcontrol_metrics::control::{control_errors, foot_skating_ratio, Averaging, ControlErrors};
+use maskcontrol_metrics::control::{control_errors, Averaging, ControlErrors};
 use maskcontrol_metrics::realism::{mean_realism, Realism};
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::skeleton::CONTROL_JOINTS;
@@ -366,14 +366,16 @@ pub fn cases(
 
 /// Distances between a motion and its targets, and the paper's metrics.
 pub fn errors(control: &ControlInput, joints: &Joints) -> Errors {
+    // Realism includes the skating ratio: computed once.
+    let realism = Realism::of(joints, maskcontrol_data::humanml3d::FPS);
     let targets = joint_targets(control);
     let per_entry = control_errors(joints, &targets, 0.5, Averaging::PerEntry);
     Errors {
         mean: per_entry.avg_err_m,
         worst: per_entry.max_err_m,
         metrics_50cm: control_errors(joints, &targets, 0.5, Averaging::PerFrame),
-        foot_skating_ratio: foot_skating_ratio(joints, maskcontrol_data::humanml3d::FPS),
-        realism: Realism::of(joints, maskcontrol_data::humanml3d::FPS),
+        foot_skating_ratio: realism.foot_skating_ratio,
+        realism,
         iterations: 0,
         seconds: 0.0,
     }
