@@ -55,6 +55,15 @@ pub struct CaptionedData {
     /// And longer than this (HumanML3D: 196, the generation canvas).
     #[serde(default = "max_frames")]
     pub max_frames: usize,
+    /// The share of the train split's clips to train on, in (0, 1] (a learning curve's sizes):
+    /// a fixed shuffle of the clips, a mirrored clip with its original, so a smaller share
+    /// is a subset of a larger one. Default 1: all of them.
+    #[serde(default = "whole_split")]
+    pub train_share: f64,
+}
+
+fn whole_split() -> f64 {
+    1.0
 }
 
 // The length rule's bounds do not depend on the tokenizer's down-sampling.
@@ -78,7 +87,11 @@ impl CaptionedData {
             (true, None) => Err(TrainError::Config(format!("{origin}: [data] needs `vq`, the model folder of the trained tokenizer"))),
             (false, Some(_)) => Err(TrainError::Config(format!("{origin}: [data] vq: this training reads motions, not tokens; remove it"))),
             _ => Ok(()),
+        }?;
+        if !(self.train_share > 0.0 && self.train_share <= 1.0) {
+            return Err(TrainError::Config(format!("{origin}: [data] train_share is {}; give a share in (0, 1]", self.train_share)));
         }
+        Ok(())
     }
 }
 

@@ -53,6 +53,9 @@ impl EvaluatorTrainConfig {
             return Err(TrainError::Config(format!("{origin}: batch_size must be at least 2 and iterations positive")));
         }
         c.data.check_tokenizer(false, origin)?;
+        if c.data.train_share != 1.0 {
+            return Err(TrainError::Config(format!("{origin}: [data] train_share: the evaluator trains on the whole split; remove it")));
+        }
         if c.loss.temperature <= 0.0 {
             return Err(TrainError::Config(format!("{origin}: [loss] temperature must be positive")));
         }

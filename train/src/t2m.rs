@@ -8,7 +8,7 @@
 //! random start. Cropping happens on the pre-computed tokens, a small approximation of
 //! re-tokenizing every crop (the tokens at a crop's edges see a little context from outside it).
 
-use std::collections::HashMap;
+use std::collections::{BTreeSet, HashMap};
 use std::path::Path;
 
 use burn::prelude::*;
@@ -16,13 +16,17 @@ use burn::tensor::TensorData;
 use maskcontrol_data::humanml3d::{Dataset, Split, FPS};
 use maskcontrol_motion::{Features, Normalizer, FEATURE_DIM};
 use maskcontrol_rvq::RvqVae;
-use rand::RngExt;
+use rand::seq::SliceRandom;
+use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::{Result, TrainError};
 use maskcontrol_pipeline::tensors::ints;
 use maskcontrol_pipeline::text::TextEncoder;
 use maskcontrol_pipeline::LengthRule;
+
+/// The shuffle behind `[data] train_share`: fixed, so that every training draws the same clips.
+const SHARE_SEED: u64 = 20_261_224;
 
 /// One training sample: a motion's tokens and the captions that describe it.
 #[derive(Clone, Debug)]
@@ -113,6 +117,22 @@ impl TextMotion {
         }
         let embeddings = embed_cached(encoder, &captions, cache, device)?;
         Ok(Self { samples, captions, embeddings, dim: encoder.dim(), layers: vq.num_quantizers(), frames_per_token: vq.downsampling() })
+    }
+
+    /// Keep the samples of `share` of the clips (a learning curve's subset): the clips in a
+    /// fixed shuffle, a mirror (`M` + a clip's id) counted with its original and a tagged
+    /// sub-motion (`id#k`) with its clip, so a smaller share is a subset of a larger one.
+    pub fn keep_share(&mut self, share: f64) {
+        if share >= 1.0 {
+            return;
+        }
+        let clip = |id: &str| id.split('#').next().unwrap_or(id).to_string();
+        let ids: BTreeSet<String> = self.samples.iter().map(|s| clip(&s.id)).collect();
+        let original = |id: &String| id.strip_prefix('M').filter(|o| ids.contains(*o)).map_or_else(|| id.clone(), str::to_string);
+        let mut clips: Vec<String> = ids.iter().map(original).collect::<BTreeSet<_>>().into_iter().collect();
+        clips.shuffle(&mut ChaCha8Rng::seed_from_u64(SHARE_SEED));
+        let kept: BTreeSet<String> = clips.iter().take((share * clips.len() as f64).ceil() as usize).cloned().collect();
+        self.samples.retain(|s| kept.contains(&original(&clip(&s.id))));
     }
 
     /// A random training batch: random samples, random captions, MoMask's random crops.
@@ -231,4 +251,49 @@ pub(crate) fn embed_cached(encoder: &TextEncoder, captions: &[String], cache: Op
     }
     let refs: Vec<&str> = captions.iter().map(String::as_str).collect();
     Ok(encoder.embed(&refs, 128, device)?.into_iter().flatten().collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn samples(ids: &[String]) -> TextMotion {
+        let sample = |id: &String| Sample { id: id.clone(), tokens: vec![vec![0]], captions: vec![0], frames: 4, features: None };
+        TextMotion {
+            samples: ids.iter().map(sample).collect(),
+            captions: vec![String::new()],
+            embeddings: vec![],
+            dim: 0,
+            layers: 1,
+            frames_per_token: 4,
+        }
+    }
+
+    fn kept(data: &TextMotion) -> BTreeSet<String> {
+        data.samples.iter().map(|s| s.id.clone()).collect()
+    }
+
+    #[test]
+    fn a_share_keeps_whole_clips_and_nests() {
+        // 40 clips, each with its mirror and a tagged part.
+        let ids: Vec<String> = (0..40).flat_map(|k| [format!("clip{k}"), format!("Mclip{k}"), format!("clip{k}#0")]).collect();
+        let share = |s: f64| {
+            let mut data = samples(&ids);
+            data.keep_share(s);
+            kept(&data)
+        };
+        let (quarter, half, all) = (share(0.25), share(0.5), share(1.0));
+        assert_eq!((quarter.len(), half.len(), all.len()), (30, 60, 120));
+        assert!(quarter.is_subset(&half));
+        for k in 0..40 {
+            let group = [format!("clip{k}"), format!("Mclip{k}"), format!("clip{k}#0")];
+            let inside = group.iter().filter(|id| half.contains(*id)).count();
+            assert!(inside == 0 || inside == 3, "clip{k} split across the share: {inside} of 3");
+        }
+        assert_ne!(
+            quarter,
+            (0..10).flat_map(|k| [format!("clip{k}"), format!("Mclip{k}"), format!("clip{k}#0")]).collect(),
+            "not shuffled"
+        );
+    }
 }

@@ -122,7 +122,7 @@ impl Shared {
         std::fs::create_dir_all(&cache).map_err(|e| TrainError::Checkpoint(format!("{}: cannot create: {e}", cache.display())))?;
         let inner = device.clone().inner();
         let lengths = LengthRule { min_frames: config.data.min_frames, max_frames: config.data.max_frames, multiple: vq.downsampling() };
-        let train = TextMotion::load(
+        let mut train = TextMotion::load(
             &dataset,
             Split::Train,
             &normalizer,
@@ -133,6 +133,7 @@ impl Shared {
             keep_features,
             &inner,
         )?;
+        train.keep_share(config.data.train_share);
         let val =
             TextMotion::load(&dataset, Split::Val, &normalizer, &vq, &encoder, lengths, Some(&cache.join("val")), keep_features, &inner)
                 .ok();
