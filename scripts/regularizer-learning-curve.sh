@@ -26,9 +26,12 @@ for share in "${@:-0.25 0.5}"; do
         -e "s|^branch_text = false|branch_text = false\nguidance = \"once\"|" \
         -e "s|^out = .*|out = \"$run\"|" "$base" > "$config"
     grep -q "train_share = $s" "$config" && grep -q 'guidance = "once"' "$config"
-    if [ ! -e "$run/regularizer.safetensors" ]; then
+    # A run stopped midway resumes from its last checkpoint; a finished one is kept.
+    last=$({ tail -n 1 "$run/metrics.jsonl" 2>/dev/null || true; } | python3 -c 'import json,sys; print(json.loads(sys.stdin.read() or "{}").get("iteration", 0))')
+    if [ "$last" != 900 ]; then
       echo "== $name: training ($(date -u +%H:%M:%S))"
-      "$bin" train regularizer --config "$config"
+      resume=(); [ -e "$run/train.toml" ] && resume=(--resume)
+      "$bin" train regularizer --config "$config" "${resume[@]}"
     fi
     "$bin" model pack --from "$run" --from models/cpu --out "runs/$name-packed" --half regularizer
     echo "== $name: evaluating ($(date -u +%H:%M:%S))"
