@@ -7,16 +7,14 @@ use std::path::Path;
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use maskcontrol_mmm::masking::{cross_entropy, LossTokens};
-use maskcontrol_mmm::noise::{categorical, softmax};
 use maskcontrol_mmm::{MaskTransformer, MaskTransformerConfig, SampleRngs};
 use maskcontrol_motion::tensor::recover_from_ric;
 use maskcontrol_motion::ControlTargets;
 use maskcontrol_motion::FEATURE_DIM;
 use maskcontrol_pipeline::model_dir::{copy_component, set_base, set_text_encoder, write_component, Component, ModelDir};
-use maskcontrol_pipeline::tensors::{floats, ints};
 use maskcontrol_regularizer::masks::sample_masks;
 use maskcontrol_regularizer::signal::current_from_ids;
-use maskcontrol_regularizer::{control_signal, ControlBranch, ControlCount, ControlMode, LogitsRegularizerConfig};
+use maskcontrol_regularizer::{control_signal, ControlBranch, ControlMode, LogitsRegularizerConfig};
 use maskcontrol_rvq::DifferentiableExpectation;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
@@ -68,10 +66,6 @@ pub enum ControlDecode {
 pub struct ControlSection {
     /// How each sample's controlled joints and frames are drawn.
     pub mode: ControlMode,
-    /// How many frames or cells each sample controls: `uniform` (the reference's) or
-    /// `log_uniform` (sparse controls as common as dense ones; issue 37, hypothesis 3).
-    #[serde(default)]
-    pub count: ControlCount,
     /// The share of samples whose every token is masked, as the sampler's first step sees them
     /// (not in the reference, whose cosine ratio masks every token of a 49-token sequence only
     /// for about one sample in eleven). The first step lays out the whole motion, so a branch
@@ -79,15 +73,6 @@ pub struct ControlSection {
     /// regularizer"). 0 is the reference's corruption.
     #[serde(default)]
     pub full_mask: f64,
-    /// The share of the samples whose visible codes are the ones the branch itself draws from a
-    /// blank sequence with the same targets (one draw per token from its softmax, as the
-    /// sampler's first step commits codes), in the scheduled-sampling way; labels stay the ground truth.
-    /// Not in the reference. Trained only on ground-truth visible codes, which agree with the
-    /// targets, the branch steers a blank sequence but not one holding its own earlier picks
-    /// (docs/results/regularizer.md, "The pelvis regularizer: what more unmasking steps do to it"). Costs one more
-    /// forward pass of base and branch and one decode per batch. 0 is the reference's corruption.
-    #[serde(default)]
-    pub own_visible: f64,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -173,15 +158,7 @@ impl RegularizerTask {
         let joints = recover_from_ric(Tensor::from_data(TensorData::new(features, [b, frames, FEATURE_DIM]), device));
         let lengths: Vec<usize> = batch.lens.iter().map(|l| l * per).collect();
         let max_frames = self.shared.config.data.max_frames;
-        let mask = sample_masks(
-            self.config.control.mode,
-            self.config.control.count,
-            &lengths,
-            frames,
-            &self.model_config.joints,
-            max_frames,
-            uniform,
-        );
+        let mask = sample_masks(self.config.control.mode, &lengths, frames, &self.model_config.joints, max_frames, uniform);
         ControlTargets::new(joints, Tensor::from_data(TensorData::new(mask, [b, frames, 22]), device))
     }
 
@@ -202,7 +179,6 @@ impl RegularizerTask {
         let targets = self.targets(batch, &mut || rng.random::<f64>(), device);
         // No text dropout: the reference trains the branch with the model in eval mode.
         let text = batch.text_tensor(self.shared.train.dim, device);
-        let input = self.own_some(frozen, branch, (input, &padding, &text), &targets, &mut || rng.random::<f64>())?;
         let signal = control_signal(&targets, current_from_ids(des, input.clone()), &self.model_config.joints);
         let logits = branch.logits(base, base.embed_ids(input), text, padding.clone(), signal);
         let joints = match self.config.loss.decode {
@@ -229,38 +205,6 @@ impl RegularizerTask {
         mask_samples(input, padding, &blank, self.model_config.base.mask_id())
     }
 
-    /// `input` `[b, n]` with the visible codes of an `own_visible` share of the samples replaced
-    /// by the codes `branch` draws for them from a blank sequence (the mask id at every non-pad
-    /// position, P the codebook mean) with the same text and targets.
-    fn own_some(
-        &self,
-        frozen: (&MaskTransformer, &DifferentiableExpectation),
-        branch: &ControlBranch,
-        (input, padding, text): (Tensor<2, Int>, &Tensor<2, Bool>, &Tensor<2>),
-        targets: &ControlTargets,
-        uniform: &mut dyn FnMut() -> f64,
-    ) -> Result<Tensor<2, Int>> {
-        let share = self.config.control.own_visible;
-        if share <= 0.0 {
-            return Ok(input);
-        }
-        let [b, n] = input.dims();
-        let chosen: Vec<bool> = (0..b).map(|_| uniform() < share).collect();
-        if !chosen.contains(&true) {
-            return Ok(input);
-        }
-        let (base, des) = frozen;
-        let device = input.device();
-        let blank = mask_samples(input.clone(), padding, &vec![true; b], self.model_config.base.mask_id());
-        let signal = control_signal(targets, current_from_ids(des, blank.clone()), &self.model_config.joints);
-        let logits = branch.logits(base, base.embed_ids(blank), text.clone(), padding.clone(), signal).detach();
-        let codes = logits.dims()[2];
-        let own = draw_codes(&floats(logits)?, codes, uniform);
-        let mut ids = ints(input)?;
-        take_own_codes(&mut ids, &own, &chosen, codes as i64);
-        Ok(ids_tensor(ids, b, n, &device))
-    }
-
     /// The control L1 of the ground-truth base-layer codes of `batch`, decoded as the
     /// differentiable expectation decodes a perfect prediction: the floor the regularizer's
     /// control loss can reach without the residual layers.
@@ -270,25 +214,6 @@ impl RegularizerTask {
         let padding = maskcontrol_mmm::generate::padding_mask(&batch.lens, n, device);
         let latent = maskcontrol_rvq::expectation::zero_padding(des.code_latent(&[ids], 0), &padding);
         control_l1(des.joints(latent), targets).into_scalar::<f32>() as f64
-    }
-}
-
-/// One draw per row of `logits` (rows of `codes` values) from `softmax(row)`, by the sampler's
-/// own inverse-CDF draw (one uniform per row rather than Gumbel-max's one per code).
-fn draw_codes(logits: &[f32], codes: usize, uniform: &mut dyn FnMut() -> f64) -> Vec<i64> {
-    logits.chunks(codes).map(|row| categorical(&softmax(row, 1.0), uniform()) as i64).collect()
-}
-
-/// Every visible code (below `codes`) of the `chosen` samples of `ids` (`[b, n]` flat) becomes
-/// the code at the same place in `own`; mask and pad ids stay.
-fn take_own_codes(ids: &mut [i64], own: &[i64], chosen: &[bool], codes: i64) {
-    let n = ids.len() / chosen.len();
-    for (k, _) in chosen.iter().enumerate().filter(|(_, c)| **c) {
-        for i in k * n..(k + 1) * n {
-            if ids[i] < codes {
-                ids[i] = own[i];
-            }
-        }
     }
 }
 
@@ -392,38 +317,11 @@ mod tests {
     fn the_committed_regularizer_configs_parse() {
         for (name, text) in [
             ("regularizer.toml", include_str!("../../configs/cpu/regularizer.toml")),
-            ("regularizer-text-free.toml", include_str!("../../configs/cpu/regularizer-text-free.toml")),
             ("regularizer-straight-through.toml", include_str!("../../configs/cpu/regularizer-straight-through.toml")),
-            ("regularizer-straight-through-sparse.toml", include_str!("../../configs/cpu/regularizer-straight-through-sparse.toml")),
-            ("regularizer-pelvis-own.toml", include_str!("../../configs/cpu/regularizer-pelvis-own.toml")),
-            ("regularizer-pelvis-synthetic.toml", include_str!("../../configs/cpu/regularizer-pelvis-synthetic.toml")),
             ("paper/regularizer.toml", include_str!("../../configs/paper/regularizer.toml")),
         ] {
             let c = RegularizerTrainConfig::parse(text, name).unwrap_or_else(|e| panic!("{name}: {e}"));
-            assert_eq!(c.control.own_visible > 0.0, name.contains("own"), "{name}");
             assert_eq!(c.loss.decode == ControlDecode::StraightThrough, name.contains("straight"), "{name}");
-            assert_eq!(c.control.count == ControlCount::LogUniform, name.contains("sparse"), "{name}");
         }
-    }
-
-    #[test]
-    fn a_sample_taking_its_own_codes_keeps_its_masks_and_padding() {
-        // Codes below 10, 10 the mask id, 11 the pad id; sample 0 is chosen, sample 1 is not.
-        let mut ids = vec![1i64, 10, 3, 4, 5, 11];
-        take_own_codes(&mut ids, &[7, 7, 7, 8, 8, 8], &[true, false], 10);
-        assert_eq!(ids, vec![7, 10, 7, 4, 5, 11]);
-    }
-
-    #[test]
-    fn drawn_codes_follow_the_softmax() {
-        // Two codes with logits ln 3 and 0: the first is drawn three times in four.
-        let mut rng = generator(1, 0, Stream::Model);
-        let row = [3f32.ln(), 0.0];
-        let logits: Vec<f32> = row.iter().copied().cycle().take(2 * 4000).collect();
-        let draws = draw_codes(&logits, 2, &mut || rng.random::<f64>());
-        let first = draws.iter().filter(|d| **d == 0).count() as f64 / draws.len() as f64;
-        assert!((first - 0.75).abs() < 0.03, "share of the first code {first}");
-        // A dominant logit always wins.
-        assert_eq!(draw_codes(&[0.0, 50.0, 0.0], 3, &mut || rng.random::<f64>()), vec![1]);
     }
 }

@@ -28,6 +28,6 @@ pub mod signal;
 
 pub use branch::ControlBranch;
 pub use config::{ControlGuidance, LogitsRegularizerConfig};
-pub use masks::{ControlCount, ControlMode};
+pub use masks::ControlMode;
 pub use model::{LogitsRegularizer, Regularized, RegularizerSettings};
 pub use signal::{control_signal, CONTROL_JOINTS};

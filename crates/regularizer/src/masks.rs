@@ -15,28 +15,12 @@ pub enum ControlMode {
 }
 
 /// How many frames (`trajectory`, `random`) or (frame, joint) cells (`cross`) a sample controls,
-/// out of at most `n`.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ControlCount {
-    /// `round(U n)`, the reference's: 5 frames or fewer in under 3 % of the pelvis samples,
-    /// although three of the protocol's five densities are 1, 2 and 5 frames (issue 37).
-    #[default]
-    Uniform,
-    /// `round(n^U)`: every octave of counts equally likely, from one entry to all of them.
-    LogUniform,
-}
-
-impl ControlCount {
-    /// A count in `1..=n` from a uniform number `u` in [0, 1).
-    pub fn draw(self, n: usize, u: f64) -> usize {
-        let n = n.max(1);
-        let count = match self {
-            ControlCount::Uniform => (u * n as f64).round(),
-            ControlCount::LogUniform => (n as f64).powf(u).round(),
-        };
-        (count as usize).clamp(1, n)
-    }
+/// out of at most `n`: `round(U n)`, the reference's, clamped to `1..=n`. (So 5 pelvis frames
+/// or fewer in under 3 % of the samples; a log-uniform count, issue 37's hypothesis 3, did not
+/// pay and was retired: docs/results/regularizer.md.)
+fn control_count(n: usize, u: f64) -> usize {
+    let n = n.max(1);
+    ((u * n as f64).round() as usize).clamp(1, n)
 }
 
 /// `count` distinct indices of `0..total` (all of them when `count >= total`), by a partial
@@ -55,10 +39,9 @@ fn subset(total: usize, count: usize, uniform: &mut dyn FnMut() -> f64) -> Vec<u
 /// Control masks `[b][frames][22]` (flattened) for samples of `lengths` frames on a canvas of
 /// `frames`, over the control `joints`. `max_frames` is the longest motion (196): the frame
 /// count of `trajectory` and `random` is drawn up to it, so short motions are often fully
-/// controlled, as in the reference. `counts` draws how many.
+/// controlled, as in the reference.
 pub fn sample_masks(
     mode: ControlMode,
-    counts: ControlCount,
     lengths: &[usize],
     frames: usize,
     joints: &[usize],
@@ -71,7 +54,7 @@ pub fn sample_masks(
         let mut set = |t: usize, j: usize| mask[(k * frames + t) * 22 + j] = true;
         match mode {
             ControlMode::Trajectory | ControlMode::Random => {
-                let count = counts.draw(max_frames, uniform());
+                let count = control_count(max_frames, uniform());
                 let joint = if mode == ControlMode::Trajectory {
                     0
                 } else {
@@ -83,7 +66,7 @@ pub fn sample_masks(
             }
             ControlMode::Cross => {
                 let cells = len * joints.len();
-                let count = counts.draw(cells, uniform());
+                let count = control_count(cells, uniform());
                 for cell in subset(cells, count, uniform) {
                     set(cell / joints.len(), joints[cell % joints.len()]);
                 }
@@ -110,7 +93,7 @@ mod tests {
         let mut u = uniform(7);
         for mode in [ControlMode::Trajectory, ControlMode::Random, ControlMode::Cross] {
             for _ in 0..50 {
-                let m = sample_masks(mode, ControlCount::Uniform, &lengths, 196, &CONTROL_JOINTS, 196, &mut u);
+                let m = sample_masks(mode, &lengths, 196, &CONTROL_JOINTS, 196, &mut u);
                 for (k, len) in lengths.iter().enumerate() {
                     let mut joints_used = std::collections::BTreeSet::new();
                     let mut count = 0;
@@ -141,10 +124,7 @@ mod tests {
         let mut u = uniform(11);
         let shares: Vec<f64> = (0..400)
             .map(|_| {
-                sample_masks(ControlMode::Cross, ControlCount::Uniform, &[196], 196, &CONTROL_JOINTS, 196, &mut u)
-                    .iter()
-                    .filter(|x| **x)
-                    .count() as f64
+                sample_masks(ControlMode::Cross, &[196], 196, &CONTROL_JOINTS, 196, &mut u).iter().filter(|x| **x).count() as f64
                     / (196.0 * 6.0)
             })
             .collect();
@@ -154,20 +134,9 @@ mod tests {
     }
 
     #[test]
-    fn log_uniform_counts_make_sparse_controls_common() {
-        // The pelvis protocol's sparse densities (at most 5 frames of 196): rare under the
-        // reference's uniform count, about a third of the samples under the log-uniform one.
-        let mut u = uniform(13);
-        let share_sparse =
-            |counts: ControlCount, u: &mut dyn FnMut() -> f64| (0..2000).filter(|_| counts.draw(196, u()) <= 5).count() as f64 / 2000.0;
-        let uniform_share = share_sparse(ControlCount::Uniform, &mut u);
-        let log_share = share_sparse(ControlCount::LogUniform, &mut u);
-        assert!(uniform_share < 0.04, "uniform: {uniform_share}");
-        assert!((0.25..0.4).contains(&log_share), "log-uniform: {log_share}");
-        for counts in [ControlCount::Uniform, ControlCount::LogUniform] {
-            assert_eq!(counts.draw(196, 0.0), 1);
-            assert_eq!(counts.draw(196, 0.999_999), 196);
-            assert_eq!(counts.draw(0, 0.5), 1);
-        }
+    fn counts_stay_within_one_and_all() {
+        assert_eq!(control_count(196, 0.0), 1);
+        assert_eq!(control_count(196, 0.999_999), 196);
+        assert_eq!(control_count(0, 0.5), 1);
     }
 }
