@@ -81,8 +81,9 @@ impl CaptionedData {
         self.vq.as_deref().ok_or_else(|| TrainError::Config("[data] needs `vq`, the model folder of the trained tokenizer".into()))
     }
 
-    /// `Ok` when `[data]` names a tokenizer exactly when `needs_tokenizer`.
-    pub fn check_tokenizer(&self, needs_tokenizer: bool, origin: &str) -> Result<()> {
+    /// `Ok` when `[data]` names a tokenizer exactly when `needs_tokenizer` and `train_share`
+    /// is a share in (0, 1].
+    pub fn check(&self, needs_tokenizer: bool, origin: &str) -> Result<()> {
         match (needs_tokenizer, &self.vq) {
             (true, None) => Err(TrainError::Config(format!("{origin}: [data] needs `vq`, the model folder of the trained tokenizer"))),
             (false, Some(_)) => Err(TrainError::Config(format!("{origin}: [data] vq: this training reads motions, not tokens; remove it"))),

@@ -52,7 +52,7 @@ impl EvaluatorTrainConfig {
         if c.data.batch_size < 2 || c.run.iterations == 0 {
             return Err(TrainError::Config(format!("{origin}: batch_size must be at least 2 and iterations positive")));
         }
-        c.data.check_tokenizer(false, origin)?;
+        c.data.check(false, origin)?;
         if c.data.train_share != 1.0 {
             return Err(TrainError::Config(format!("{origin}: [data] train_share: the evaluator trains on the whole split; remove it")));
         }

@@ -96,7 +96,7 @@ impl RegularizerTrainConfig {
         if c.data.batch_size == 0 || c.run.iterations == 0 {
             return Err(TrainError::Config(format!("{origin}: batch_size and iterations must be positive")));
         }
-        c.data.check_tokenizer(true, origin)?;
+        c.data.check(true, origin)?;
         Ok(c)
     }
 }
@@ -323,5 +323,17 @@ mod tests {
             let c = RegularizerTrainConfig::parse(text, name).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert_eq!(c.loss.decode == ControlDecode::StraightThrough, name.contains("straight"), "{name}");
         }
+    }
+
+    #[test]
+    fn a_share_outside_zero_to_one_is_refused() {
+        let text = include_str!("../../configs/cpu/regularizer-straight-through.toml");
+        for share in ["0", "1.5", "nan"] {
+            let bad = text.replace("max_frames = 196", &format!("max_frames = 196\ntrain_share = {share}"));
+            let e = RegularizerTrainConfig::parse(&bad, "bad.toml").expect_err("refused").to_string();
+            assert!(e.contains("bad.toml") && e.contains("train_share"), "{e}");
+        }
+        let half = text.replace("max_frames = 196", "max_frames = 196\ntrain_share = 0.5");
+        assert_eq!(RegularizerTrainConfig::parse(&half, "half.toml").unwrap().data.train_share, 0.5);
     }
 }

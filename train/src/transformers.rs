@@ -64,7 +64,7 @@ impl T2mTrainConfig {
         if c.data.batch_size == 0 || c.run.iterations == 0 {
             return Err(TrainError::Config(format!("{origin}: batch_size and iterations must be positive")));
         }
-        c.data.check_tokenizer(true, origin)?;
+        c.data.check(true, origin)?;
         if c.finetune.is_some() && !c.model.is_empty() {
             return Err(TrainError::Config(format!(
                 "{origin}: a [finetune] run takes its model from the folder it starts from; remove [model]"
