@@ -206,7 +206,7 @@ impl Generator {
         }
         let offsets: Vec<[f32; 3]> = controls.iter().map(ControlInput::start_offset).collect();
         let canonical: Vec<ControlInput> = controls.iter().zip(&offsets).map(|(c, o)| c.shifted(*o)).collect();
-        self.check_requests(requests)?;
+        self.check_lengths(requests)?;
         let frames = self.lengths.canvas_tokens() * self.lengths.multiple;
         let mut out = Vec::with_capacity(requests.len());
         for (first, (chunk, shifted)) in (0..).step_by(CHUNK).zip(requests.chunks(CHUNK).zip(canonical.chunks(CHUNK))) {
@@ -365,17 +365,22 @@ impl Generator {
 
     /// Control targets `[b, frames, 22, 3]` on the canvas.
     pub fn targets(&self, controls: &[ControlInput], frames: usize) -> ControlTargets {
-        let (mut positions, mut mask) = (Vec::new(), Vec::new());
+        let (mut positions, mut mask, mut importance) = (Vec::new(), Vec::new(), Vec::new());
         for c in controls {
             let (p, m) = c.dense(frames);
+            importance.extend(c.importance(frames).unwrap_or_else(|| m.iter().map(|on| f32::from(u8::from(*on))).collect()));
             positions.extend(p);
             mask.extend(m);
         }
         let b = controls.len();
-        ControlTargets::new(
+        let targets = ControlTargets::new(
             Tensor::from_data(TensorData::new(positions, [b, frames, NUM_JOINTS, 3]), &self.device),
             Tensor::from_data(TensorData::new(mask, [b, frames, NUM_JOINTS]), &self.device),
-        )
+        );
+        match controls.iter().any(|c| !c.fades.is_empty()) {
+            true => targets.with_importance(Tensor::from_data(TensorData::new(importance, [b, frames, NUM_JOINTS]), &self.device)),
+            false => targets,
+        }
     }
 
     /// The lengths this model generates.
@@ -402,6 +407,27 @@ impl Generator {
         Ok(Tensor::from_data(TensorData::new(embeddings, [texts.len(), self.encoder.dim()]), &self.device))
     }
 
+    /// The requests' text embeddings, zeros (the unconditional input, as text dropout trained
+    /// it) for a blank text: only a controlled request may have one, where the targets alone
+    /// steer (a timeline's final pass on its blank canvas).
+    fn embed_or_blank(&self, requests: &[Request]) -> Result<Tensor<2>> {
+        let texts: Vec<&str> = requests.iter().map(|r| r.text.trim()).filter(|t| !t.is_empty()).collect();
+        if texts.len() == requests.len() {
+            return self.embed(&texts);
+        }
+        let dim = self.encoder.dim();
+        let mut rows = vec![0f32; requests.len() * dim];
+        if !texts.is_empty() {
+            let embedded = self.encoder.embed(&texts, 64, &self.device)?;
+            let mut given = embedded.into_iter();
+            for (k, r) in requests.iter().enumerate().filter(|(_, r)| !r.text.trim().is_empty()) {
+                let e = given.next().ok_or_else(|| PipelineError::Model(format!("no embedding for \"{}\"", r.text)))?;
+                rows[k * dim..(k + 1) * dim].copy_from_slice(&e);
+            }
+        }
+        Ok(Tensor::from_data(TensorData::new(rows, [requests.len(), dim]), &self.device))
+    }
+
     /// Raw features of one motion per request, each `frames` long.
     pub fn generate(&self, requests: &[Request], config: &GenerationConfig) -> Result<Vec<Features>> {
         self.generate_with(&self.mmm, &mut NoHook, requests, config)
@@ -425,10 +451,14 @@ impl Generator {
     }
 
     fn check_requests(&self, requests: &[Request]) -> Result<()> {
+        if requests.iter().any(|r| r.text.trim().is_empty()) {
+            return Err(PipelineError::Input("a prompt's text is empty".into()));
+        }
+        self.check_lengths(requests)
+    }
+
+    fn check_lengths(&self, requests: &[Request]) -> Result<()> {
         for r in requests {
-            if r.text.trim().is_empty() {
-                return Err(PipelineError::Input("a prompt's text is empty".into()));
-            }
             if let Some(problem) = self.lengths.problem(r.frames) {
                 return Err(PipelineError::Input(format!("\"{}\": {problem}", r.text)));
             }
@@ -455,8 +485,7 @@ impl Generator {
         requests: &[Request],
         config: &GenerationConfig,
     ) -> Result<Tensor<3>> {
-        let texts: Vec<&str> = requests.iter().map(|r| r.text.as_str()).collect();
-        let text = self.embed(&texts)?;
+        let text = self.embed_or_blank(requests)?;
         let seeds: Vec<u64> = requests.iter().map(|r| r.seed).collect();
         let mut rngs = SampleRngs::new(&seeds);
         let token_lens: Vec<usize> = requests.iter().map(|r| r.frames / self.lengths.multiple).collect();

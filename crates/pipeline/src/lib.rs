@@ -10,6 +10,9 @@
 //!   that name the file and the problem;
 //! - [`generator`]: text -> base tokens -> residual tokens -> latent -> joints, on a fixed
 //!   canvas with one seeded random stream per request;
+//! - [`long`]: motions longer than a canvas, in overlapping windows pinned to each other;
+//! - [`timeline`]: body-part timelines (STMC's setting): the file, the SINC heuristic, the
+//!   stitched motion and the targets of the final generation;
 //! - [`reconstruct`]: motion -> tokens -> motion;
 //! - [`report`]: what a controlled generation did (`report.json`);
 //! - [`lengths`]: the one rule for legal motion lengths;
@@ -23,11 +26,13 @@ pub mod feasibility;
 pub mod generator;
 pub mod home;
 pub mod lengths;
+pub mod long;
 pub mod model_dir;
 pub mod reconstruct;
 pub mod report;
 pub mod tensors;
 pub mod text;
+pub mod timeline;
 pub mod weights;
 
 pub use generator::{ControlledMotion, Generator, Parts, Request};

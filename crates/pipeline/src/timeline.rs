@@ -1,0 +1,665 @@
+//! Body-part timelines (STMC, Petrovich et al., CVPR workshops 2024; MaskControl appendix A.2):
+//! several prompts, each on some body parts over a span of frames.
+//!
+//! A timeline file, version 1:
+//! ```json
+//! {"version": 1, "length": 400,
+//!  "tracks": [{"text": "a person walks forward", "body_parts": ["legs", "spine"], "start": 0, "end": 400},
+//!             {"text": "a person waves the right hand", "body_parts": ["right_arm"], "start": 80, "end": 200}]}
+//! ```
+//! `"unit": "seconds"` reads `start`, `end` and `length` in seconds (20 frames each); frames
+//! otherwise. `length` defaults to the last track's end. Every frame is covered by some track,
+//! no two tracks share a body part at the same frame.
+//!
+//! MaskControl generates a timeline zero-shot through Logits Optimization, in three steps:
+//! 1. each prompt alone, without control ([`Timeline::prompt_spans`]: its span widened by the
+//!    pad on both sides, as STMC extends its intervals);
+//! 2. the body parts and frames no prompt claims filled by STMC's SINC heuristic
+//!    ([`Timeline::assign`]): in each stretch between two track boundaries the track with the
+//!    legs (else the one with the most parts) takes the whole body and the others override
+//!    their own parts; the motion these assignments stitch together ([`compose`]);
+//! 3. every body part's joints pinned to that stitched motion ([`Timeline::targets`]), except
+//!    around the frames where a part changes prompt: uncontrolled there ([`Pad::None`], the
+//!    paper's "No Control Pad") or with the neighbours' targets fading out towards the change
+//!    ([`Pad::Merge`], "Merge Control Pad"); then the whole motion is generated from a blank
+//!    canvas without text.
+
+use std::collections::BTreeMap;
+use std::ops::Range;
+
+use maskcontrol_motion::features::RIC;
+use maskcontrol_motion::{recover_from_ric, Features, Joints, NUM_JOINTS};
+use serde::Deserialize;
+
+use maskcontrol_control::OptimizationConfig;
+use maskcontrol_mmm::generate::GenerationConfig;
+
+use crate::control_file::{ControlInput, Target};
+use crate::long::{LongMotion, LongRequest, Segment};
+use crate::{PipelineError, Request, Result};
+
+pub const TIMELINE_VERSION: u32 = 1;
+
+/// Frames per second of the timeline's seconds (HumanML3D's rate).
+const FPS: f64 = 20.0;
+
+/// STMC's five body parts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum BodyPart {
+    LeftArm,
+    RightArm,
+    Legs,
+    Head,
+    Spine,
+}
+
+/// The body parts in STMC's order.
+pub const BODY_PARTS: [BodyPart; 5] = [BodyPart::LeftArm, BodyPart::RightArm, BodyPart::Legs, BodyPart::Head, BodyPart::Spine];
+
+impl BodyPart {
+    pub fn name(self) -> &'static str {
+        match self {
+            BodyPart::LeftArm => "left_arm",
+            BodyPart::RightArm => "right_arm",
+            BodyPart::Legs => "legs",
+            BodyPart::Head => "head",
+            BodyPart::Spine => "spine",
+        }
+    }
+
+    /// A part by name, with STMC's aliases (`torso`, `neck`, `left hand`, `left leg`...);
+    /// spaces, hyphens and underscores alike, case-insensitive.
+    pub fn parse(name: &str) -> Option<Self> {
+        let key: String = name.trim().to_lowercase().chars().map(|c| if c == ' ' || c == '-' { '_' } else { c }).collect();
+        Some(match key.as_str() {
+            "left_arm" | "left_hand" => BodyPart::LeftArm,
+            "right_arm" | "right_hand" => BodyPart::RightArm,
+            "legs" | "left_leg" | "right_leg" | "lower_body" => BodyPart::Legs,
+            "head" | "neck" => BodyPart::Head,
+            "spine" | "torso" => BodyPart::Spine,
+            _ => return None,
+        })
+    }
+
+    /// The part's joints of the 22 (STMC's mapping; the pelvis goes with the legs, which carry
+    /// the trajectory).
+    pub fn joints(self) -> &'static [usize] {
+        match self {
+            BodyPart::LeftArm => &[13, 16, 18, 20],
+            BodyPart::RightArm => &[14, 17, 19, 21],
+            BodyPart::Legs => &[0, 1, 2, 4, 5, 7, 8, 10, 11],
+            BodyPart::Head => &[12, 15],
+            BodyPart::Spine => &[3, 6, 9],
+        }
+    }
+
+    /// The joints whose targets carry the part in step 3: MaskControl's STMC joints (elbow and
+    /// wrist, knees and feet) with the pelvis for the legs, the head for the head, the upper
+    /// spine for the spine. The others follow: pinning every joint would also pin the
+    /// stitched motion's broken bones where two prompts meet in one pose.
+    pub fn controlled(self) -> &'static [usize] {
+        match self {
+            BodyPart::LeftArm => &[18, 20],
+            BodyPart::RightArm => &[19, 21],
+            BodyPart::Legs => &[0, 4, 5, 10, 11],
+            BodyPart::Head => &[15],
+            BodyPart::Spine => &[9],
+        }
+    }
+}
+
+/// The part of each of the 22 joints.
+pub fn part_of_joint(joint: usize) -> BodyPart {
+    BODY_PARTS.into_iter().find(|p| p.joints().contains(&joint)).expect("every joint has a part")
+}
+
+/// One prompt on some body parts over frames `[start, end)`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Track {
+    pub text: String,
+    pub parts: Vec<BodyPart>,
+    pub start: usize,
+    pub end: usize,
+}
+
+/// A parsed timeline: its length in frames and its tracks.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Timeline {
+    pub length: usize,
+    pub tracks: Vec<Track>,
+}
+
+/// How step 3 treats the frames around a change of prompt on a body part.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pad {
+    /// Uncontrolled ("No Control Pad").
+    None,
+    /// The neighbouring prompts' targets, fading out towards the change ("Merge Control Pad").
+    Merge,
+}
+
+/// Which track moves a body part over a stretch of frames.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Assignment {
+    pub track: usize,
+    pub frames: Range<usize>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrackV1 {
+    text: String,
+    body_parts: Vec<String>,
+    start: f64,
+    end: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileV1 {
+    version: u32,
+    #[serde(default)]
+    length: Option<f64>,
+    #[serde(default)]
+    unit: Option<String>,
+    tracks: Vec<TrackV1>,
+}
+
+fn problem(origin: &str, what: impl std::fmt::Display) -> PipelineError {
+    PipelineError::Input(format!("{origin}: {what}"))
+}
+
+impl Timeline {
+    /// Read a timeline file.
+    pub fn read(path: &std::path::Path) -> Result<Self> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| problem(&origin, format!("cannot read: {e}")))?;
+        Self::from_json(&text, &origin)
+    }
+
+    /// Parse a version-1 timeline's text; `origin` names it in errors.
+    pub fn from_json(text: &str, origin: &str) -> Result<Self> {
+        let value: serde_json::Value = serde_json::from_str(text).map_err(|e| problem(origin, format!("invalid JSON: {e}")))?;
+        match value.get("version") {
+            Some(v) if v.as_u64() == Some(TIMELINE_VERSION as u64) => {}
+            Some(v) => {
+                return Err(problem(origin, format!("timeline version {v} is not supported (this program reads version {TIMELINE_VERSION})")))
+            }
+            None => return Err(problem(origin, format!("no \"version\" field (expected \"version\": {TIMELINE_VERSION})"))),
+        }
+        let file: FileV1 = serde_json::from_value(value).map_err(|e| problem(origin, format!("not a version-1 timeline: {e}")))?;
+        debug_assert_eq!(file.version, TIMELINE_VERSION);
+        let scale = match file.unit.as_deref() {
+            None | Some("frames") => 1.0,
+            Some("seconds") => FPS,
+            Some(u) => return Err(problem(origin, format!("unit {u:?}: use \"frames\" or \"seconds\""))),
+        };
+        let frame = |v: f64, what: &str| -> Result<usize> {
+            let f = v * scale;
+            if !(f.is_finite() && f >= 0.0 && f <= 1e6) {
+                return Err(problem(origin, format!("{what} {v} is not a time within the motion")));
+            }
+            if scale == 1.0 && f.fract() != 0.0 {
+                return Err(problem(origin, format!("{what} {v} is not a whole frame (add \"unit\": \"seconds\" for seconds)")));
+            }
+            Ok(f.round() as usize)
+        };
+        if file.tracks.is_empty() {
+            return Err(problem(origin, "no tracks"));
+        }
+        let mut tracks = Vec::with_capacity(file.tracks.len());
+        for (k, t) in file.tracks.iter().enumerate() {
+            let what = format!("track {k}");
+            if t.text.trim().is_empty() {
+                return Err(problem(origin, format!("{what}: empty text")));
+            }
+            if t.body_parts.is_empty() {
+                return Err(problem(origin, format!("{what}: no body parts (known: {})", part_names())));
+            }
+            let mut parts = Vec::new();
+            for name in &t.body_parts {
+                let part = BodyPart::parse(name)
+                    .ok_or_else(|| problem(origin, format!("{what}: unknown body part {name:?} (known: {})", part_names())))?;
+                if !parts.contains(&part) {
+                    parts.push(part);
+                }
+            }
+            let (start, end) = (frame(t.start, &format!("{what}: start"))?, frame(t.end, &format!("{what}: end"))?);
+            if end <= start {
+                return Err(problem(origin, format!("{what}: ends at frame {end}, not after its start {start}")));
+            }
+            tracks.push(Track { text: t.text.trim().to_string(), parts, start, end });
+        }
+        let last = tracks.iter().map(|t| t.end).max().unwrap_or(0);
+        let length = match file.length {
+            Some(l) => frame(l, "length")?,
+            None => last,
+        };
+        if let Some((k, t)) = tracks.iter().enumerate().find(|(_, t)| t.end > length) {
+            return Err(problem(origin, format!("track {k} ends at frame {}, beyond the length {length}", t.end)));
+        }
+        let timeline = Timeline { length, tracks };
+        timeline.check().map_err(|e| problem(origin, e))?;
+        Ok(timeline)
+    }
+
+    /// Overlapping tracks on one body part, or frames no track covers.
+    fn check(&self) -> std::result::Result<(), String> {
+        for (a, ta) in self.tracks.iter().enumerate() {
+            for (b, tb) in self.tracks.iter().enumerate().skip(a + 1) {
+                let shared: Vec<&str> = ta.parts.iter().filter(|p| tb.parts.contains(p)).map(|p| p.name()).collect();
+                if !shared.is_empty() && ta.start < tb.end && tb.start < ta.end {
+                    return Err(format!(
+                        "tracks {a} ({}..{}) and {b} ({}..{}) both move {} over frames {}..{}",
+                        ta.start,
+                        ta.end,
+                        tb.start,
+                        tb.end,
+                        shared.join(", "),
+                        ta.start.max(tb.start),
+                        ta.end.min(tb.end)
+                    ));
+                }
+            }
+        }
+        let mut covered = vec![false; self.length];
+        for t in &self.tracks {
+            covered[t.start..t.end].iter_mut().for_each(|c| *c = true);
+        }
+        if let Some(first) = covered.iter().position(|c| !c) {
+            let end = covered[first..].iter().position(|c| *c).map_or(self.length, |n| first + n);
+            return Err(format!("frames {first}..{end} are covered by no track (every frame needs one)"));
+        }
+        Ok(())
+    }
+
+    /// The stretches between consecutive track boundaries, each with the tracks covering it.
+    fn stretches(&self) -> Vec<(Range<usize>, Vec<usize>)> {
+        let mut points: Vec<usize> = self.tracks.iter().flat_map(|t| [t.start, t.end]).collect();
+        points.sort_unstable();
+        points.dedup();
+        points
+            .windows(2)
+            .map(|w| {
+                let covering = (0..self.tracks.len()).filter(|&i| self.tracks[i].start <= w[0] && w[1] <= self.tracks[i].end).collect();
+                (w[0]..w[1], covering)
+            })
+            .collect()
+    }
+
+    /// STMC's SINC heuristic on one stretch: the base (the track with the legs, else the one
+    /// with the most parts; ties to the earlier track, where STMC draws at random) takes the
+    /// whole body, the others, from the most parts to the fewest, take their own parts over.
+    fn sinc(&self, covering: &[usize]) -> BTreeMap<BodyPart, usize> {
+        let parts = |i: usize| self.tracks[i].parts.len();
+        let by_parts = |mut v: Vec<usize>| {
+            v.sort_by_key(|&i| std::cmp::Reverse(parts(i)));
+            v
+        };
+        let legs: Vec<usize> = covering.iter().copied().filter(|&i| self.tracks[i].parts.contains(&BodyPart::Legs)).collect();
+        let base = by_parts(if legs.is_empty() { covering.to_vec() } else { legs })[0];
+        let mut owner: BTreeMap<BodyPart, usize> = BODY_PARTS.iter().map(|p| (*p, base)).collect();
+        for i in by_parts(covering.iter().copied().filter(|&i| i != base).collect()) {
+            for p in &self.tracks[i].parts {
+                owner.insert(*p, i);
+            }
+        }
+        owner
+    }
+
+    /// Which track moves each body part when: every part's frames `[0, length)` in stretches,
+    /// neighbouring stretches of the same track merged (STMC's `create_body_parts_timeline`).
+    pub fn assign(&self) -> BTreeMap<BodyPart, Vec<Assignment>> {
+        let mut out: BTreeMap<BodyPart, Vec<Assignment>> = BODY_PARTS.iter().map(|p| (*p, Vec::new())).collect();
+        for (frames, covering) in self.stretches() {
+            for (part, track) in self.sinc(&covering) {
+                let list = out.get_mut(&part).expect("every part");
+                match list.last_mut() {
+                    Some(last) if last.track == track && last.frames.end == frames.start => last.frames.end = frames.end,
+                    _ => list.push(Assignment { track, frames: frames.clone() }),
+                }
+            }
+        }
+        out
+    }
+
+    /// The frames each prompt is generated over in step 1: its span widened by `pad` frames on
+    /// both sides (within the motion), so that its motion reaches into the pads around it.
+    pub fn prompt_spans(&self, pad: usize) -> Vec<Range<usize>> {
+        self.tracks.iter().map(|t| t.start.saturating_sub(pad)..(t.end + pad).min(self.length)).collect()
+    }
+
+    /// Step 3's control: each body part's controlled joints at every frame, where the stitched
+    /// `composite` puts them, except within `pad` frames on either side of a change of prompt
+    /// on that part (uncontrolled with [`Pad::None`]; the neighbour's target with an importance
+    /// falling linearly towards the change with [`Pad::Merge`]).
+    pub fn targets(&self, composite: &Joints, pad: usize, mode: Pad) -> ControlInput {
+        let mut targets = Vec::new();
+        let mut fades = BTreeMap::new();
+        for (part, list) in self.assign() {
+            let changes: Vec<usize> = list.windows(2).map(|w| w[1].frames.start).collect();
+            for frame in 0..self.length.min(composite.len()) {
+                // The nearest change of prompt on this part, and which side of it the frame is.
+                let near = changes.iter().map(|&c| (c, frame as i64 - c as i64)).min_by_key(|(_, d)| d.unsigned_abs());
+                let importance = match near {
+                    Some((_, d)) if d < 0 && (-d) as usize <= pad => (-d) as f32 / (pad + 1) as f32,
+                    Some((_, d)) if d >= 0 && (d as usize) < pad => (d + 1) as f32 / (pad + 1) as f32,
+                    _ => 1.0,
+                };
+                if importance < 1.0 && mode == Pad::None {
+                    continue;
+                }
+                for &joint in part.controlled() {
+                    let position = composite.frames[frame][joint].map(|v| v as f32);
+                    targets.push(Target { frame, joint, position });
+                    if importance < 1.0 {
+                        fades.insert((frame, joint), importance);
+                    }
+                }
+            }
+        }
+        targets.sort_by_key(|t| (t.frame, t.joint));
+        ControlInput { length: Some(self.length), targets, fades, ..ControlInput::default() }
+    }
+}
+
+fn part_names() -> String {
+    BODY_PARTS.iter().map(|p| p.name()).collect::<Vec<_>>().join(", ")
+}
+
+/// Step 2: the motion the assignments stitch together from each prompt's own motion
+/// (`prompts[i]` generated over `spans[i]`, HumanML3D features in its own frame). As STMC
+/// combines features: each frame takes the root channels (trajectory and facing) from the track
+/// that moves the legs and each joint's root-relative position (`ric`) from the track that
+/// moves its part, then the joints are recovered from those features. The frames where a part
+/// changes prompt jump; step 3 leaves them to the generation.
+pub fn compose(timeline: &Timeline, prompts: &[Features], spans: &[Range<usize>]) -> Joints {
+    let assign = timeline.assign();
+    let owner = |part: BodyPart, frame: usize| -> usize {
+        assign[&part].iter().find(|a| a.frames.contains(&frame)).map(|a| a.track).expect("every frame is assigned")
+    };
+    let mut features = Features { frames: Vec::with_capacity(timeline.length) };
+    for t in 0..timeline.length {
+        let source = |track: usize| {
+            let f = &prompts[track].frames;
+            f[(t.saturating_sub(spans[track].start)).min(f.len() - 1)]
+        };
+        let mut row = source(owner(BodyPart::Legs, t));
+        for joint in 1..NUM_JOINTS {
+            let from = source(owner(part_of_joint(joint), t));
+            let at = RIC.start + 3 * (joint - 1);
+            row[at..at + 3].copy_from_slice(&from[at..at + 3]);
+        }
+        features.frames.push(row);
+    }
+    recover_from_ric(&features)
+}
+
+/// One timeline to generate, with any control file's targets on top and its seed.
+#[derive(Clone, Debug)]
+pub struct TimelineRequest {
+    pub timeline: Timeline,
+    pub control: Option<ControlInput>,
+    pub seed: u64,
+}
+
+/// What a timeline gave: the motion (step 3), the stitched motion of step 2 it was steered
+/// towards, and each prompt's own motion of step 1 (features, in its own frame).
+#[derive(Clone, Debug)]
+pub struct TimelineMotion {
+    pub motion: LongMotion,
+    pub stitched: Joints,
+    pub prompts: Vec<Features>,
+    pub spans: Vec<Range<usize>>,
+}
+
+/// The timeline's targets with a control file's on top: the file's joints replace the
+/// timeline's targets of the same joints, and a pelvis in the file also takes the legs'
+/// (they stand on the stitched motion's path, not the file's).
+pub fn with_control(mut timeline: ControlInput, file: &ControlInput) -> ControlInput {
+    let mut taken: std::collections::BTreeSet<usize> = file.targets.iter().map(|t| t.joint).collect();
+    if taken.contains(&0) {
+        taken.extend(BodyPart::Legs.controlled());
+    }
+    timeline.targets.retain(|t| !taken.contains(&t.joint));
+    timeline.fades.retain(|(_, j), _| !taken.contains(j));
+    timeline.targets.extend(file.targets.iter().copied());
+    timeline.targets.sort_by_key(|t| (t.frame, t.joint));
+    timeline.obstacles = file.obstacles.clone();
+    timeline.floor = file.floor;
+    timeline.weights = file.weights;
+    timeline
+}
+
+/// Pad frames on either side of a change of prompt (1 s in all, STMC's 0.5 s overlap doubled:
+/// the model needs room to carry a walk into a stop).
+pub const PAD_FRAMES: usize = 10;
+
+impl crate::Generator {
+    /// Each timeline's three steps (module documentation); all requests' prompts run as one
+    /// batch, then their final passes. `pad` frames on either side of a change of prompt.
+    pub fn generate_timelines(
+        &self,
+        requests: &[TimelineRequest],
+        pad: usize,
+        mode: Pad,
+        config: &GenerationConfig,
+        regularize: bool,
+        optimization: &OptimizationConfig,
+        progress: &mut dyn FnMut(u64),
+    ) -> Result<Vec<TimelineMotion>> {
+        let lengths = self.lengths();
+        let spans: Vec<Vec<Range<usize>>> = requests.iter().map(|r| r.timeline.prompt_spans(pad)).collect();
+        // Step 1: every prompt alone, those of one canvas in one batch, longer ones in windows.
+        let (mut short, mut long) = (Vec::new(), Vec::new());
+        for (k, r) in requests.iter().enumerate() {
+            for (i, (track, span)) in r.timeline.tracks.iter().zip(&spans[k]).enumerate() {
+                let seed = r.seed.wrapping_add(1 + i as u64);
+                match span.len() <= lengths.max_frames {
+                    true => {
+                        let frames = span.len().max(lengths.min_frames).div_ceil(lengths.multiple) * lengths.multiple;
+                        short.push(((k, i), Request { text: track.text.clone(), frames, seed }));
+                    }
+                    false => long.push((
+                        (k, i),
+                        LongRequest {
+                            frames: span.len(),
+                            segments: vec![Segment { text: track.text.clone(), start: 0, end: span.len() }],
+                            control: ControlInput::default(),
+                            seed,
+                        },
+                    )),
+                }
+            }
+        }
+        let mut prompts: BTreeMap<(usize, usize), Features> = BTreeMap::new();
+        let batch: Vec<Request> = short.iter().map(|(_, r)| r.clone()).collect();
+        for ((key, _), f) in short.iter().zip(self.generate(&batch, config)?) {
+            prompts.insert(*key, f);
+        }
+        let batch: Vec<LongRequest> = long.iter().map(|(_, r)| r.clone()).collect();
+        for ((key, _), m) in long.iter().zip(self.generate_long(&batch, config, false, optimization, &mut *progress)?) {
+            prompts.insert(*key, m.features);
+        }
+        // Steps 2 and 3.
+        let mut finals = Vec::with_capacity(requests.len());
+        let mut stitched = Vec::with_capacity(requests.len());
+        for (k, r) in requests.iter().enumerate() {
+            let own: Vec<Features> = (0..r.timeline.tracks.len()).map(|i| prompts[&(k, i)].clone()).collect();
+            let composite = compose(&r.timeline, &own, &spans[k]);
+            let control = r.timeline.targets(&composite, pad, mode);
+            let control = match &r.control {
+                Some(file) => with_control(control, file),
+                None => control,
+            };
+            finals.push(LongRequest { frames: r.timeline.length, segments: vec![], control, seed: r.seed });
+            stitched.push(composite);
+        }
+        let motions = self.generate_long(&finals, config, regularize, optimization, &mut *progress)?;
+        Ok(motions
+            .into_iter()
+            .zip(stitched)
+            .zip(spans)
+            .enumerate()
+            .map(|(k, ((motion, stitched), spans))| TimelineMotion {
+                motion,
+                stitched,
+                prompts: (0..requests[k].timeline.tracks.len()).map(|i| prompts[&(k, i)].clone()).collect(),
+                spans,
+            })
+            .collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Timeline> {
+        Timeline::from_json(text, "t.json")
+    }
+
+    fn err(text: &str) -> String {
+        parse(text).unwrap_err().to_string()
+    }
+
+    const WALK_AND_WAVE: &str = r#"{"version": 1, "length": 400, "tracks": [
+        {"text": "a person walks forward", "body_parts": ["legs", "spine"], "start": 0, "end": 400},
+        {"text": "a person waves the right hand", "body_parts": ["right arm"], "start": 80, "end": 200}]}"#;
+
+    #[test]
+    fn every_joint_has_one_part_and_its_controlled_joints_are_its_own() {
+        let mut seen = [0; NUM_JOINTS];
+        for p in BODY_PARTS {
+            p.joints().iter().for_each(|j| seen[*j] += 1);
+            assert!(p.controlled().iter().all(|j| p.joints().contains(j)), "{}", p.name());
+            assert_eq!(BodyPart::parse(p.name()), Some(p));
+        }
+        assert_eq!(seen, [1; NUM_JOINTS]);
+        assert_eq!(BodyPart::parse("Left Hand"), Some(BodyPart::LeftArm));
+        assert_eq!(BodyPart::parse("torso"), Some(BodyPart::Spine));
+    }
+
+    #[test]
+    fn the_example_reads_and_the_sinc_heuristic_fills_the_body() {
+        let t = parse(WALK_AND_WAVE).unwrap();
+        assert_eq!(t.length, 400);
+        assert_eq!(t.tracks[1].parts, vec![BodyPart::RightArm]);
+        let a = t.assign();
+        // The walk takes the whole body, the wave overrides the right arm over its span.
+        assert_eq!(a[&BodyPart::Legs], vec![Assignment { track: 0, frames: 0..400 }]);
+        assert_eq!(a[&BodyPart::Head], vec![Assignment { track: 0, frames: 0..400 }]);
+        assert_eq!(
+            a[&BodyPart::RightArm],
+            vec![
+                Assignment { track: 0, frames: 0..80 },
+                Assignment { track: 1, frames: 80..200 },
+                Assignment { track: 0, frames: 200..400 }
+            ]
+        );
+    }
+
+    #[test]
+    fn without_legs_the_track_with_most_parts_is_the_base() {
+        let t = parse(
+            r#"{"version": 1, "tracks": [
+            {"text": "a person claps", "body_parts": ["left_arm", "right_arm"], "start": 0, "end": 100},
+            {"text": "a person nods", "body_parts": ["head"], "start": 0, "end": 100}]}"#,
+        )
+        .unwrap();
+        let a = t.assign();
+        assert_eq!(a[&BodyPart::Legs][0].track, 0);
+        assert_eq!(a[&BodyPart::Head][0].track, 1);
+    }
+
+    #[test]
+    fn seconds_are_twenty_frames() {
+        let t = parse(
+            r#"{"version": 1, "unit": "seconds", "tracks": [{"text": "walks", "body_parts": ["legs"], "start": 0, "end": 6.5}]}"#,
+        )
+        .unwrap();
+        assert_eq!((t.length, t.tracks[0].end), (130, 130));
+    }
+
+    #[test]
+    fn bad_timelines_are_refused_naming_the_file_and_the_problem() {
+        let cases = [
+            (r#"{"version": 2, "tracks": []}"#, "version 2"),
+            (r#"{"tracks": []}"#, "no \"version\""),
+            (r#"{"version": 1, "tracks": []}"#, "no tracks"),
+            (r#"{"version": 1, "tracks": [{"text": "x", "body_parts": ["tail"], "start": 0, "end": 50}]}"#, "unknown body part \"tail\""),
+            (r#"{"version": 1, "tracks": [{"text": "x", "body_parts": [], "start": 0, "end": 50}]}"#, "no body parts"),
+            (r#"{"version": 1, "tracks": [{"text": " ", "body_parts": ["legs"], "start": 0, "end": 50}]}"#, "empty text"),
+            (r#"{"version": 1, "tracks": [{"text": "x", "body_parts": ["legs"], "start": 50, "end": 50}]}"#, "not after its start"),
+            (r#"{"version": 1, "length": 40, "tracks": [{"text": "x", "body_parts": ["legs"], "start": 0, "end": 50}]}"#, "beyond the length 40"),
+            (r#"{"version": 1, "tracks": [{"text": "x", "body_parts": ["legs"], "start": 0.5, "end": 50}]}"#, "not a whole frame"),
+            (r#"{"version": 1, "tracks": [{"text": "x", "body_parts": ["legs"], "start": -1, "end": 50}]}"#, "not a time"),
+            (r#"{"version": 1, "unit": "hours", "tracks": [{"text": "x", "body_parts": ["legs"], "start": 0, "end": 50}]}"#, "unit \"hours\""),
+            (
+                r#"{"version": 1, "tracks": [{"text": "x", "body_parts": ["legs"], "start": 0, "end": 50},
+                {"text": "y", "body_parts": ["legs", "head"], "start": 40, "end": 90}]}"#,
+                "tracks 0 (0..50) and 1 (40..90) both move legs over frames 40..50",
+            ),
+            (
+                r#"{"version": 1, "tracks": [{"text": "x", "body_parts": ["legs"], "start": 0, "end": 50},
+                {"text": "y", "body_parts": ["legs"], "start": 60, "end": 90}]}"#,
+                "frames 50..60 are covered by no track",
+            ),
+            (r#"{"version": 1, "tracks": [{"text": "x", "body_parts": ["legs"], "start": 0, "end": 50, "speed": 2}]}"#, "unknown field"),
+            ("not json", "invalid JSON"),
+        ];
+        for (text, needle) in cases {
+            let e = err(text);
+            assert!(e.starts_with("t.json: ") && e.contains(needle), "{needle}: {e}");
+        }
+    }
+
+    /// A motion whose joint `j` sits at `(track, j, frame)`: which track a composed joint came
+    /// from can be read off its position.
+    fn tagged(track: usize, frames: usize) -> Features {
+        let mut f = Features { frames: vec![[0.0; maskcontrol_motion::FEATURE_DIM]; frames] };
+        for (t, row) in f.frames.iter_mut().enumerate() {
+            row[3] = 0.9 + track as f64;
+            for j in 1..NUM_JOINTS {
+                row[RIC.start + 3 * (j - 1)] = track as f64 * 10.0;
+                row[RIC.start + 3 * (j - 1) + 1] = t as f64;
+            }
+        }
+        f
+    }
+
+    #[test]
+    fn the_composite_takes_each_part_from_its_track_and_the_root_from_the_legs() {
+        let t = parse(WALK_AND_WAVE).unwrap();
+        let spans = t.prompt_spans(10);
+        assert_eq!(spans, vec![0..400, 70..210]);
+        let prompts = vec![tagged(0, 400), tagged(1, 140)];
+        let joints = compose(&t, &prompts, &spans);
+        assert_eq!(joints.len(), 400);
+        let x = |frame: usize, joint: usize| joints.frames[frame][joint][0];
+        assert_eq!(x(100, 21), 10.0, "the right wrist from the wave");
+        assert_eq!(joints.frames[100][21][1], 30.0, "at the wave motion's own frame 100 - 70");
+        assert_eq!(x(100, 20), 0.0, "the left wrist from the walk");
+        assert_eq!(x(50, 21), 0.0, "the right wrist from the walk before the wave");
+        assert_eq!(joints.frames[100][0][1], 0.9, "the root from the walk");
+    }
+
+    #[test]
+    fn pads_leave_or_fade_the_frames_around_a_change() {
+        let t = parse(WALK_AND_WAVE).unwrap();
+        let composite = Joints { frames: vec![[[0.0; 3]; NUM_JOINTS]; 400] };
+        let none = t.targets(&composite, 5, Pad::None);
+        let on = |c: &ControlInput, frame: usize, joint: usize| c.targets.iter().any(|x| x.frame == frame && x.joint == joint);
+        assert!(on(&none, 74, 21) && !on(&none, 75, 21) && !on(&none, 84, 21) && on(&none, 85, 21));
+        assert!(on(&none, 80, 20), "the left arm does not change there");
+        assert!(!on(&none, 80, 12), "the neck is not a controlled joint");
+        assert!(none.fades.is_empty());
+        let merge = t.targets(&composite, 5, Pad::Merge);
+        assert!(on(&merge, 79, 21) && on(&merge, 80, 21));
+        let fade = |frame| merge.fades[&(frame, 21)];
+        assert!(fade(75) > fade(77) && fade(77) > fade(79), "fading towards the change from the left");
+        assert!(fade(80) < fade(82) && fade(82) < fade(84), "and back from the right");
+        assert!(!merge.fades.contains_key(&(74, 21)) && !merge.fades.contains_key(&(85, 21)));
+        assert_eq!(merge.targets.len(), none.targets.len() + 2 * 10 * 2, "two changes, ten pad frames, two joints");
+    }
+}
