@@ -16,57 +16,81 @@ use crate::commands::sampling::{OptimizationArgs, SamplerArgs};
 
 #[derive(Args)]
 pub struct GenerateArgs {
+    // Read by `long` (timelines and motions beyond a canvas) as well.
     /// Model folder (tokenizer, masked and residual transformers) [default:
     /// $MASKCONTROL_HOME/models/cpu, MASKCONTROL_HOME defaulting to the repository this was built from].
     #[arg(long)]
-    model: Option<PathBuf>,
-    /// What the person does [default: the control file's text].
-    #[arg(long, conflicts_with = "prompts", required_unless_present_any = ["prompts", "control"])]
-    text: Option<String>,
-    /// Length in frames at 20 fps (40..196, a multiple of 4; others are rounded) [default: the
-    /// control file's length, else 120].
+    pub(crate) model: Option<PathBuf>,
+    /// What the person does [default: the control file's text]. Repeat it for a sequence of
+    /// prompts over equal spans of --length ("walks forward", then "sits down", then "waves").
+    #[arg(long, conflicts_with = "prompts", required_unless_present_any = ["prompts", "control", "timeline"])]
+    pub(crate) text: Vec<String>,
+    /// Length in frames at 20 fps (at least 40). Up to 196 frames is one canvas (a multiple of
+    /// 4; others are rounded); longer motions are generated in overlapping windows, each pinned
+    /// to the one before (Logits Optimization holds the pins, so not with --preset off)
+    /// [default: the control file's length, else 120].
     #[arg(long)]
-    length: Option<usize>,
+    pub(crate) length: Option<usize>,
+    /// A body-part timeline (.json, see the README's "Timelines"): prompts on body parts over
+    /// spans of frames, generated as MaskControl's appendix A.2 does (each prompt alone, the
+    /// SINC heuristic, the stitched motion's joints as targets on a blank canvas). A --control
+    /// file adds its targets on top (a pelvis path, a hand at a point).
+    #[arg(long, conflicts_with_all = ["prompts", "text"])]
+    pub(crate) timeline: Option<PathBuf>,
+    /// With --timeline: the frames around a change of prompt on a body part are left
+    /// uncontrolled (none, the paper's "No Control Pad") or keep the neighbours' targets with
+    /// weights fading towards the change (merge, "Merge Control Pad").
+    #[arg(long, value_enum, default_value_t = PadArg::None, requires = "timeline")]
+    pub(crate) pad: PadArg,
+    /// With --timeline: pad frames on either side of a change of prompt.
+    #[arg(long, default_value_t = maskcontrol_pipeline::timeline::PAD_FRAMES, requires = "timeline")]
+    pub(crate) pad_frames: usize,
     /// A file of `caption#length` lines (a batch of prompts).
     #[arg(long, conflicts_with = "control")]
-    prompts: Option<PathBuf>,
+    pub(crate) prompts: Option<PathBuf>,
     /// Joint targets: a control file (.json, see the README's "Control") or a dense
     /// `[frames, 22, 3]` .npy with NaN for "not controlled". The model folder's Logits
     /// Regularizer steers the motion towards them and Logits Optimization (--preset) makes it
     /// hit them; report.json says how close each target came.
     #[arg(long)]
-    control: Option<PathBuf>,
+    pub(crate) control: Option<PathBuf>,
     /// With --control: generate without the Logits Regularizer, for comparison (Logits
     /// Optimization still runs unless --preset off).
     #[arg(long, requires = "control")]
-    no_regularizer: bool,
+    pub(crate) no_regularizer: bool,
     /// Motions per prompt.
     #[arg(long, default_value_t = 1)]
-    repeats: usize,
+    pub(crate) repeats: usize,
     /// Seed of each prompt's first motion; repeat r uses seed + r. A motion depends only on its
     /// text, length and seed, not on the other prompts of the run.
     #[arg(long, default_value_t = 10107)]
-    seed: u64,
+    pub(crate) seed: u64,
     #[command(flatten)]
-    sampler: SamplerArgs,
+    pub(crate) sampler: SamplerArgs,
     /// With --control: Logits Optimization (the regularizer alone with --preset off).
     #[command(flatten)]
-    optimization: OptimizationArgs,
+    pub(crate) optimization: OptimizationArgs,
     /// Sentence encoder folder [default: $MASKCONTROL_HOME/data/text-encoder/all-MiniLM-L6-v2].
     #[arg(long)]
-    text_encoder: Option<PathBuf>,
+    pub(crate) text_encoder: Option<PathBuf>,
     /// Also write motion.png: a still picture of the motion at six moments with its targets
     /// (coloured by their error) and obstacles.
     #[arg(long)]
-    png: bool,
+    pub(crate) png: bool,
     /// Also write motion.bvh (the 22-joint SMPL-named skeleton, rotations solved from the
     /// joints; see `export bvh`).
     #[arg(long)]
-    bvh: bool,
+    pub(crate) bvh: bool,
     /// Output folder: joints.npy, features.npy and motion.html per motion (and report.json and
     /// control.json with --control).
     #[arg(long)]
-    out: PathBuf,
+    pub(crate) out: PathBuf,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PadArg {
+    None,
+    Merge,
 }
 
 fn read_prompts(path: &Path) -> Result<Vec<(String, usize)>> {
@@ -95,7 +119,10 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
     let control = a.control.as_deref().map(ControlInput::read).transpose()?;
     let control_text = control.as_ref().and_then(|c| c.text.clone());
     let length = a.length.or(control.as_ref().and_then(|c| c.length)).unwrap_or(120);
-    let prompts = match (a.text.clone().or(control_text), &a.prompts) {
+    if a.timeline.is_some() || a.text.len() > 1 || length > 196 {
+        return super::long::run(&a, control, length, backend);
+    }
+    let prompts = match (a.text.first().cloned().or(control_text), &a.prompts) {
         (Some(t), _) if !t.trim().is_empty() => vec![(t.trim().to_string(), length)],
         (Some(_), _) => bail!("--text must not be empty"),
         (None, Some(p)) => read_prompts(p)?,
@@ -206,7 +233,7 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
 
 /// Say what the regularizer and the optimisation will not do for this control input.
 /// The realism figures beside the target errors (the data's for scale: docs/results/realism.md).
-fn print_realism(dir: &Path, joints: &Joints) {
+pub(crate) fn print_realism(dir: &Path, joints: &Joints) {
     let r = Realism::of(joints, FPS);
     eprintln!(
         "{}: foot skating {:.2}, bone-length range {:.1} cm mean / {:.1} cm worst ({}), {:.1} cm below the floor at worst, standing toes {:.1} cm up, jerk {:.0} m/s³",
@@ -221,7 +248,7 @@ fn print_realism(dir: &Path, joints: &Joints) {
     );
 }
 
-fn warn_about_control(generator: &Generator, control: &ControlInput, off: bool, optimization: &OptimizationConfig) {
+pub(crate) fn warn_about_control(generator: &Generator, control: &ControlInput, off: bool, optimization: &OptimizationConfig) {
     for problem in maskcontrol_pipeline::feasibility::beyond_a_body(control, FPS) {
         eprintln!("warning: beyond a body: {problem}");
     }
@@ -282,7 +309,7 @@ fn hint_more_passes(control: &ControlInput, report: &ControlReport, optimization
 }
 
 /// The viewer's and the picture's markers: each target coloured by its error, each obstacle.
-fn markers(control: Option<&ControlInput>, report: Option<&ControlReport>) -> Vec<viewer::Marker> {
+pub(crate) fn markers(control: Option<&ControlInput>, report: Option<&ControlReport>) -> Vec<viewer::Marker> {
     let targets = report.into_iter().flat_map(|r| &r.targets).map(|r| viewer::Marker {
         frame: Some(r.frame),
         position: r.target,

@@ -4,6 +4,7 @@ pub mod dataset;
 pub mod eval;
 pub mod export;
 pub mod generate;
+pub mod long;
 pub mod model;
 pub mod motion;
 pub mod plot;

@@ -120,6 +120,24 @@ impl Placement {
     }
 }
 
+/// Where the first window stands: the pose the control pins at frame 0 when it pins the
+/// pelvis, hips and shoulders there (an edited motion's kept start, facing anywhere), else the
+/// canonical start (a frame-0 pelvis target alone still moves it, [`ControlInput::start_offset`]).
+fn first_placement(control: &ControlInput) -> Placement {
+    const FACING: [usize; 5] = [0, 1, 2, 16, 17];
+    let mut pose = [[0.0; 3]; maskcontrol_motion::NUM_JOINTS];
+    let mut found = 0;
+    for t in control.targets.iter().filter(|t| t.frame == 0 && FACING.contains(&t.joint)) {
+        pose[t.joint] = t.position.map(f64::from);
+        found += 1;
+    }
+    if found == FACING.len() {
+        Placement::of(&pose)
+    } else {
+        Placement::IDENTITY
+    }
+}
+
 /// The text of a window: the segment covering most of its new frames (`""` where none does).
 fn window_text(segments: &[Segment], new: Range<usize>) -> String {
     let covered = |s: &Segment| s.end.min(new.end).saturating_sub(s.start.max(new.start));
@@ -205,7 +223,7 @@ impl Generator {
             for &k in &active {
                 let window = plans[k][w].clone();
                 let so_far = &motions[k];
-                let placement = if w == 0 { Placement::IDENTITY } else { Placement::of(&so_far[window.start]) };
+                let placement = if w == 0 { first_placement(&requests[k].control) } else { Placement::of(&so_far[window.start]) };
                 let pinned = if w == 0 { &[][..] } else { &so_far[window.start..] };
                 let new = window.start + pinned.len()..window.end;
                 let text = window_text(&requests[k].segments, new);
@@ -317,10 +335,11 @@ mod tests {
                 assert!(pair[0].end >= pair[1].start + OVERLAP, "{frames}: at least the overlap shared: {plan:?}");
                 assert!(pair[1].end > pair[0].end);
             }
-            // No window's new frames cross a cut.
+            // No window's new frames cross a cut (but a shortest window may have to).
             let mut so_far = 0;
             for w in &plan {
-                assert!(!cuts.iter().any(|c| *c > so_far && *c < w.end), "{frames} {cuts:?}: {plan:?}");
+                let crosses = cuts.iter().any(|c| *c > so_far && *c < w.end);
+                assert!(!crosses || w.len() == rule.min_frames, "{frames} {cuts:?}: {plan:?}");
                 so_far = so_far.max(w.end);
             }
         }

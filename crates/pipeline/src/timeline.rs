@@ -28,7 +28,7 @@ use std::collections::BTreeMap;
 use std::ops::Range;
 
 use maskcontrol_motion::features::RIC;
-use maskcontrol_motion::{recover_from_ric, Features, Joints, NUM_JOINTS};
+use maskcontrol_motion::{recover_from_ric, Features, Joints};
 use serde::Deserialize;
 
 use maskcontrol_control::OptimizationConfig;
@@ -369,14 +369,30 @@ fn part_names() -> String {
 
 /// Step 2: the motion the assignments stitch together from each prompt's own motion
 /// (`prompts[i]` generated over `spans[i]`, HumanML3D features in its own frame). As STMC
-/// combines features: each frame takes the root channels (trajectory and facing) from the track
-/// that moves the legs and each joint's root-relative position (`ric`) from the track that
-/// moves its part, then the joints are recovered from those features. The frames where a part
-/// changes prompt jump; step 3 leaves them to the generation.
+/// combines features, each frame takes the root channels (trajectory and facing) and the legs'
+/// root-relative positions (`ric`) from the track that moves the legs; each other part hangs
+/// off the stitched body where it attaches (the spine off the pelvis, the arms and the head
+/// off the upper spine) with its own track's offsets from that joint, so that every part keeps
+/// its own track's bones. The frames where a part changes prompt jump; step 3 leaves them to
+/// the generation.
 pub fn compose(timeline: &Timeline, prompts: &[Features], spans: &[Range<usize>]) -> Joints {
     let assign = timeline.assign();
     let owner = |part: BodyPart, frame: usize| -> usize {
         assign[&part].iter().find(|a| a.frames.contains(&frame)).map(|a| a.track).expect("every frame is assigned")
+    };
+    // The joint each part hangs off (none for the legs, which carry the root).
+    const ORDER: [(BodyPart, Option<usize>); 5] = [
+        (BodyPart::Legs, None),
+        (BodyPart::Spine, Some(0)),
+        (BodyPart::Head, Some(9)),
+        (BodyPart::LeftArm, Some(9)),
+        (BodyPart::RightArm, Some(9)),
+    ];
+    let ric = |row: &[f64; maskcontrol_motion::FEATURE_DIM], j: usize| -> [f64; 3] {
+        match j {
+            0 => [0.0, row[3], 0.0],
+            _ => std::array::from_fn(|i| row[RIC.start + 3 * (j - 1) + i]),
+        }
     };
     let mut features = Features { frames: Vec::with_capacity(timeline.length) };
     for t in 0..timeline.length {
@@ -385,10 +401,17 @@ pub fn compose(timeline: &Timeline, prompts: &[Features], spans: &[Range<usize>]
             f[(t.saturating_sub(spans[track].start)).min(f.len() - 1)]
         };
         let mut row = source(owner(BodyPart::Legs, t));
-        for joint in 1..NUM_JOINTS {
-            let from = source(owner(part_of_joint(joint), t));
-            let at = RIC.start + 3 * (joint - 1);
-            row[at..at + 3].copy_from_slice(&from[at..at + 3]);
+        for (part, attach) in ORDER {
+            let Some(a) = attach else { continue };
+            let from = source(owner(part, t));
+            let (base, theirs) = (ric(&row, a), ric(&from, a));
+            for &j in part.joints() {
+                let p = ric(&from, j);
+                let at = RIC.start + 3 * (j - 1);
+                for i in 0..3 {
+                    row[at + i] = base[i] + p[i] - theirs[i];
+                }
+            }
         }
         features.frames.push(row);
     }
@@ -514,6 +537,7 @@ impl crate::Generator {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use maskcontrol_motion::NUM_JOINTS;
 
     fn parse(text: &str) -> Result<Timeline> {
         Timeline::from_json(text, "t.json")
@@ -614,22 +638,21 @@ mod tests {
         }
     }
 
-    /// A motion whose joint `j` sits at `(track, j, frame)`: which track a composed joint came
-    /// from can be read off its position.
+    /// A motion whose joint `j` sits `j * (track + 1)` along x from the root: which track a
+    /// composed joint's offset came from can be read off its position.
     fn tagged(track: usize, frames: usize) -> Features {
         let mut f = Features { frames: vec![[0.0; maskcontrol_motion::FEATURE_DIM]; frames] };
-        for (t, row) in f.frames.iter_mut().enumerate() {
+        for row in f.frames.iter_mut() {
             row[3] = 0.9 + track as f64;
             for j in 1..NUM_JOINTS {
-                row[RIC.start + 3 * (j - 1)] = track as f64 * 10.0;
-                row[RIC.start + 3 * (j - 1) + 1] = t as f64;
+                row[RIC.start + 3 * (j - 1)] = (j * (track + 1)) as f64;
             }
         }
         f
     }
 
     #[test]
-    fn the_composite_takes_each_part_from_its_track_and_the_root_from_the_legs() {
+    fn the_composite_hangs_each_part_from_its_track_off_the_stitched_body() {
         let t = parse(WALK_AND_WAVE).unwrap();
         let spans = t.prompt_spans(10);
         assert_eq!(spans, vec![0..400, 70..210]);
@@ -637,10 +660,9 @@ mod tests {
         let joints = compose(&t, &prompts, &spans);
         assert_eq!(joints.len(), 400);
         let x = |frame: usize, joint: usize| joints.frames[frame][joint][0];
-        assert_eq!(x(100, 21), 10.0, "the right wrist from the wave");
-        assert_eq!(joints.frames[100][21][1], 30.0, "at the wave motion's own frame 100 - 70");
-        assert_eq!(x(100, 20), 0.0, "the left wrist from the walk");
-        assert_eq!(x(50, 21), 0.0, "the right wrist from the walk before the wave");
+        assert_eq!(x(100, 21), 9.0 + 2.0 * (21.0 - 9.0), "the right wrist: the walk's spine3 plus the wave's offset from it");
+        assert_eq!(x(100, 20), 20.0, "the left wrist from the walk");
+        assert_eq!(x(50, 21), 21.0, "the right wrist from the walk before the wave");
         assert_eq!(joints.frames[100][0][1], 0.9, "the root from the walk");
     }
 
