@@ -36,6 +36,9 @@ enum Command {
     Train(commands::train::Train),
     /// Generate motions from text with a trained model folder, optionally with joint targets.
     Generate(commands::generate::GenerateArgs),
+    /// Regenerate the frames (--keep) or body parts (--keep-joints) of a motion that are not
+    /// kept, under a new text.
+    Edit(commands::edit::EditArgs),
     /// Make control files (joint targets for `generate --control`).
     #[command(subcommand)]
     Control(commands::control::Control),
@@ -84,6 +87,7 @@ fn main() -> ExitCode {
         Command::Vq(c) => commands::vq::run(c, cli.backend),
         Command::Text(c) => commands::text::run(c, cli.backend),
         Command::Generate(c) => commands::generate::run(c, cli.backend),
+        Command::Edit(c) => commands::edit::run(c, cli.backend),
         Command::Control(c) => commands::control::run(c),
         Command::Export(c) => commands::export::run(c),
         Command::Eval(c) => commands::eval::run(c, cli.backend),

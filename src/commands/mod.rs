@@ -1,6 +1,7 @@
 pub mod bench;
 pub mod control;
 pub mod dataset;
+pub mod edit;
 pub mod eval;
 pub mod export;
 pub mod generate;

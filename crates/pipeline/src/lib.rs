@@ -10,6 +10,7 @@
 //!   that name the file and the problem;
 //! - [`generator`]: text -> base tokens -> residual tokens -> latent -> joints, on a fixed
 //!   canvas with one seeded random stream per request;
+//! - [`edit`]: regenerating the frames or body parts of a motion that are not kept;
 //! - [`long`]: motions longer than a canvas, in overlapping windows pinned to each other;
 //! - [`timeline`]: body-part timelines (STMC's setting): the file, the SINC heuristic, the
 //!   stitched motion and the targets of the final generation;
@@ -22,6 +23,7 @@
 //! reverse.
 
 pub mod control_file;
+pub mod edit;
 pub mod feasibility;
 pub mod generator;
 pub mod home;

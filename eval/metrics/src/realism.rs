@@ -91,6 +91,27 @@ impl Realism {
 }
 
 /// The mean of each figure over `motions` (the worst bone's name is the most frequent one's).
+/// Per frame-to-frame step, the speed of the fastest joint (m/s): a seam or a window's join
+/// that jumps shows here, where the data's own steps give the scale.
+pub fn max_joint_speed(joints: &Joints, fps: f64) -> Vec<f64> {
+    joints
+        .frames
+        .windows(2)
+        .map(|w| (0..NUM_JOINTS).map(|j| (0..3).map(|i| (w[1][j][i] - w[0][j][i]).powi(2)).sum::<f64>().sqrt() * fps).fold(0.0, f64::max))
+        .collect()
+}
+
+/// The `q` quantile (0..=1) of `values`, by the nearest rank (`None` for no values).
+pub fn quantile(values: &[f64], q: f64) -> Option<f64> {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let rank = ((q.clamp(0.0, 1.0) * v.len() as f64).ceil() as usize).clamp(1, v.len());
+    Some(v[rank - 1])
+}
+
 pub fn mean_realism(motions: &[Realism]) -> Option<Realism> {
     let n = motions.len() as f64;
     if motions.is_empty() {
