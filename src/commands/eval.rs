@@ -1,12 +1,13 @@
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use maskcontrol_data::humanml3d::{Dataset, Split};
 use maskcontrol_harness::control::{Density, Protocol, Summary};
 use maskcontrol_harness::table::{Event, Settings};
 use maskcontrol_harness::text_motion::{self, Evaluator, TextMotionScores};
 use maskcontrol_harness::{figures, table, text_checks};
+use maskcontrol_control::OptimizationConfig;
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_pipeline::Generator;
 use maskcontrol_regularizer::{ControlGuidance, RegularizerSettings};
@@ -104,6 +105,42 @@ pub enum Eval {
         #[command(flatten)]
         sampler: SamplerArgs,
     },
+    /// Body-part timelines, STMC's setting (MaskControl appendix A.2, Table 6): per-crop R@1 /
+    /// R@3, FID of the crops and transition distance of ours (no and merge control pads) beside
+    /// the ground-truth crops, one text joining the prompts and the naive stitching of the
+    /// per-prompt motions. --write-benchmark draws the timelines from the split's clips first.
+    Timeline {
+        #[command(flatten)]
+        io: EvalIo,
+        /// The benchmark's timelines (JSON, written once by --write-benchmark).
+        #[arg(long, default_value = "eval/timelines/bandai-namco-test.json")]
+        benchmark: PathBuf,
+        /// Draw the benchmark from --data's split into --benchmark (refused if it exists) and stop.
+        #[arg(long)]
+        write_benchmark: bool,
+        /// Timelines to draw with --write-benchmark.
+        #[arg(long, default_value_t = 100)]
+        timelines: usize,
+        /// The split the benchmark's clips and captions come from.
+        #[arg(long, value_enum, default_value_t = Split::Test)]
+        split: Split,
+        /// Only the first N timelines of the benchmark (a quick look; the table uses all).
+        #[arg(long)]
+        limit: Option<usize>,
+        /// Pad frames on either side of a change of prompt.
+        #[arg(long, default_value_t = maskcontrol_pipeline::timeline::PAD_FRAMES)]
+        pad_frames: usize,
+        /// Seed of the first timeline's motions.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Also write the table as Markdown.
+        #[arg(long)]
+        markdown: Option<PathBuf>,
+        #[command(flatten)]
+        sampler: SamplerArgs,
+        #[command(flatten)]
+        optimization: OptimizationArgs,
+    },
     /// Control error against real motions' joints (the clips' own ground truth as targets): the
     /// model's control (its Logits Regularizer and Logits Optimization as --preset says) and the
     /// base alone, on the same clips and seeds.
@@ -152,6 +189,10 @@ pub fn run(cmd: Eval, backend: Option<Backend>) -> Result<()> {
     match cmd {
         Eval::TextChecks { io, split, seeds, sampler } => text_checks(io, split, seeds, sampler.config()?, backend),
         Eval::Control { io, args } => control(io, &args, backend),
+        Eval::Timeline { io, benchmark, write_benchmark, timelines, split, limit, pad_frames, seed, markdown, sampler, optimization } => {
+            let t = TimelineEval { benchmark, write_benchmark, timelines, split, limit, pad_frames, seed, markdown };
+            timeline(io, t, sampler.config()?, optimization.config()?, backend)
+        }
         Eval::TextMotion { io, split } => text_motion(io, split, backend),
         Eval::WalkSpeed { io, split, seeds, sampler } => walk_speed(io, split, seeds, sampler.config()?, backend),
         Eval::Table { reports, out } => table(&reports, &out),
@@ -419,4 +460,69 @@ fn text_checks(io: EvalIo, split: Split, seeds: u64, config: GenerationConfig, b
         split
     );
     write_json(&io, &report)
+}
+
+/// `eval timeline`'s own arguments.
+struct TimelineEval {
+    benchmark: PathBuf,
+    write_benchmark: bool,
+    timelines: usize,
+    split: Split,
+    limit: Option<usize>,
+    pad_frames: usize,
+    seed: u64,
+    markdown: Option<PathBuf>,
+}
+
+fn timeline(io: EvalIo, t: TimelineEval, config: GenerationConfig, optimization: OptimizationConfig, backend: Option<Backend>) -> Result<()> {
+    use maskcontrol_harness::timeline::{make_benchmark, markdown, run, Benchmark};
+    if t.write_benchmark {
+        if t.benchmark.exists() {
+            anyhow::bail!("{}: exists; the benchmark is written once (remove it to draw a new one)", t.benchmark.display());
+        }
+        let dataset = Dataset::open(&io.data)?;
+        let source = format!(
+            "captions and clips of {}'s {} split (Bandai-Namco-Research-Motiondataset, CC BY-NC 4.0, Bandai Namco Entertainment Inc.)",
+            io.data.display(),
+            t.split
+        );
+        let b = make_benchmark(&dataset, t.split, t.timelines, 2026, &source)?;
+        maskcontrol_data::fsutil::write_text_atomic(&t.benchmark, &(serde_json::to_string_pretty(&b)? + "\n"))?;
+        let tracks: usize = b.timelines.iter().map(|x| x.tracks.len()).sum();
+        println!("{} timelines, {tracks} tracks -> {}", b.timelines.len(), t.benchmark.display());
+        return Ok(());
+    }
+    let mut benchmark: Benchmark = serde_json::from_str(&maskcontrol_data::fsutil::read_text(&t.benchmark)?)
+        .with_context(|| format!("{}: not a timeline benchmark", t.benchmark.display()))?;
+    if let Some(n) = t.limit {
+        benchmark.timelines.truncate(n);
+    }
+    let (model, dataset, generator) = load(&io, backend)?;
+    let Some(evaluator) = Evaluator::load(&model, generator.device())? else {
+        anyhow::bail!("{}: the model folder has no evaluator (train one with `train evaluator`)", model.display());
+    };
+    let windows: u64 = benchmark.timelines.iter().map(|x| x.length.div_ceil(156) as u64 + 1).sum();
+    let bar = super::progress_bar(windows * 3 * optimization.planned_iterations(config.steps), "optimisation iterations");
+    let report = run(
+        &generator,
+        &evaluator,
+        &dataset,
+        &benchmark,
+        &t.benchmark.display().to_string(),
+        t.pad_frames,
+        t.seed,
+        &config,
+        &optimization,
+        &mut |n| bar.inc(n),
+    )?;
+    bar.finish_and_clear();
+    let table = markdown(&report);
+    print!("{table}");
+    if let Some(path) = &t.markdown {
+        maskcontrol_data::fsutil::write_text_atomic(path, &table)?;
+    }
+    if let Some(path) = &io.json {
+        maskcontrol_data::fsutil::write_text_atomic(path, &serde_json::to_string_pretty(&report)?)?;
+    }
+    Ok(())
 }

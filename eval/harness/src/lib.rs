@@ -12,6 +12,8 @@
 //! - [`text_motion`]: FID, R-precision, matching score and diversity with the folder's
 //!   evaluator, and its check on the ground truth beside two negative controls;
 //! - [`text_checks`]: physical checks that generated motion follows its text;
+//! - [`timeline`]: an STMC-style benchmark of body-part timelines, ours beside the joined
+//!   text and the naive stitching;
 //! - [`table`]: `eval control`'s whole evaluation (every protocol over repeats), the rows of
 //!   the results tables and their Markdown;
 //! - [`figures`]: the paper's Figure 6 (error and FID against time) and convergence curves;
@@ -23,6 +25,7 @@ pub mod figures;
 pub mod table;
 pub mod text_checks;
 pub mod text_motion;
+pub mod timeline;
 
 /// A problem running an evaluation or reading its reports.
 #[derive(Debug, thiserror::Error)]

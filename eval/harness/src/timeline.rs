@@ -1,0 +1,401 @@
+//! An STMC-style benchmark of body-part timelines (MaskControl appendix A.2, Table 6) on a
+//! split's real clips: timelines of 2-4 tracks over 200-600 frames, each track a real clip's
+//! caption on the body parts its label moves (the legs for walks and runs, an arm or both for
+//! waves and raised hands), written once to a file so that every run measures the same cases.
+//!
+//! Rows: the ground-truth crops (each track's own clip, cut to the track's length), ours with
+//! both pads, and two baselines: one text joining the prompts, generated as one long motion;
+//! the naive stitching of the per-prompt motions by body part (step 2, without the final
+//! generation). Figures (STMC's): per-crop R@1 / R@3 with our evaluator (each track's crop of
+//! the motion against its own prompt, in batches of 32 crops), the FID of the crops against the
+//! ground-truth crops, the transition distance (the mean per-joint displacement between the
+//! frames either side of each track boundary, in the body's own frame: root-relative, facing
+//! +Z); beside them foot skating and bone-length ranges.
+
+use std::collections::BTreeMap;
+
+use maskcontrol_control::OptimizationConfig;
+use maskcontrol_data::bandai::parse_bandai_name;
+use maskcontrol_data::humanml3d::{Dataset, Split, FPS};
+use maskcontrol_metrics::realism::{max_joint_speed, quantile, Realism};
+use maskcontrol_metrics::text_motion::{fid, r_precision};
+use maskcontrol_mmm::generate::GenerationConfig;
+use maskcontrol_motion::{features_in_place, Features, Joints, Pose, NUM_JOINTS};
+use maskcontrol_pipeline::long::{LongRequest, Placement, Segment};
+use maskcontrol_pipeline::timeline::{BodyPart, Pad, Timeline, TimelineRequest, Track};
+use maskcontrol_pipeline::{Generator, PipelineError, Result};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::text_motion::Evaluator;
+
+pub const BENCHMARK_VERSION: u32 = 1;
+
+/// One track of a benchmark timeline and the clip its caption is from.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct BenchTrack {
+    pub text: String,
+    pub body_parts: Vec<String>,
+    pub start: usize,
+    pub end: usize,
+    pub clip: String,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct BenchTimeline {
+    pub length: usize,
+    pub tracks: Vec<BenchTrack>,
+}
+
+/// The benchmark file.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Benchmark {
+    pub version: u32,
+    /// Where the captions and clips are from (and their licence).
+    pub source: String,
+    pub split: String,
+    pub seed: u64,
+    pub timelines: Vec<BenchTimeline>,
+}
+
+/// The body parts a Bandai-Namco content label moves (`None`: not used, such as a bow or a
+/// dance, which move the whole body in ways no single part names).
+pub fn parts_of_label(label: &str) -> Option<&'static [BodyPart]> {
+    use BodyPart::*;
+    Some(match label {
+        "walk" | "run" | "dash" | "walk-back" | "walk-left" | "walk-right" | "walk-turn-left" | "walk-turn-right" => &[Legs],
+        "bye" | "wave-left-hand" | "raise-up-left-hand" | "respond" => &[LeftArm],
+        "guide" | "wave-right-hand" | "raise-up-right-hand" => &[RightArm],
+        "byebye" | "wave-both-hands" | "raise-up-both-hands" => &[LeftArm, RightArm],
+        _ => return None,
+    })
+}
+
+struct Clip {
+    id: String,
+    frames: usize,
+    captions: Vec<String>,
+}
+
+/// The split's real clips (not the mirrored copies) by the parts their label moves.
+fn clips_by_parts(dataset: &Dataset, split: Split) -> Result<BTreeMap<Vec<BodyPart>, Vec<Clip>>> {
+    let mut out: BTreeMap<Vec<BodyPart>, Vec<Clip>> = BTreeMap::new();
+    for id in dataset.ids(split)?.into_iter().filter(|id| !id.starts_with('M')) {
+        let stem = id.split("-w").next().unwrap_or(&id).to_string();
+        let Some(parts) = parse_bandai_name(&stem).and_then(|(content, _)| parts_of_label(&content)) else { continue };
+        let frames = dataset.features(&id)?.len();
+        let captions: Vec<String> = dataset.captions(&id)?.into_iter().map(|c| c.text).collect();
+        if !captions.is_empty() {
+            out.entry(parts.to_vec()).or_default().push(Clip { id, frames, captions });
+        }
+    }
+    Ok(out)
+}
+
+/// `n` timelines from `split`'s clips, drawn with `seed`: 2-4 tracks; 2 or more walking or
+/// running tracks one after the other on the legs (100-196 frames each, 200-600 in all), the
+/// other tracks an arm (or both) over 60-160 frames anywhere in it, never two on one part at
+/// once.
+pub fn make_benchmark(dataset: &Dataset, split: Split, n: usize, seed: u64, source: &str) -> Result<Benchmark> {
+    let pools = clips_by_parts(dataset, split)?;
+    let legs = pools.get(&vec![BodyPart::Legs]).filter(|p| p.iter().any(|c| c.frames >= 100));
+    let Some(legs) = legs else { return Err(PipelineError::Input("no walking or running clip of 100 frames or more in the split".into())) };
+    let arms: Vec<(&Vec<BodyPart>, &Vec<Clip>)> = pools.iter().filter(|(p, _)| !p.contains(&BodyPart::Legs)).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut timelines = Vec::with_capacity(n);
+    let pick = |rng: &mut ChaCha8Rng, pool: &[Clip], min: usize| -> Option<(String, usize, String)> {
+        let fit: Vec<&Clip> = pool.iter().filter(|c| c.frames >= min).collect();
+        let c = fit.get(rng.random_range(0..fit.len().max(1)))?;
+        Some((c.id.clone(), c.frames, c.captions[rng.random_range(0..c.captions.len())].clone()))
+    };
+    while timelines.len() < n {
+        let tracks_total = rng.random_range(2..=4usize);
+        let n_legs = rng.random_range(2..=tracks_total);
+        let mut tracks = Vec::new();
+        let mut at = 0;
+        for _ in 0..n_legs {
+            let Some((clip, frames, text)) = pick(&mut rng, legs, 100) else { break };
+            let len = rng.random_range(100..=frames.min(196));
+            tracks.push(BenchTrack { text, body_parts: vec!["legs".into()], start: at, end: at + len, clip });
+            at += len;
+        }
+        if !(200..=600).contains(&at) {
+            continue;
+        }
+        let mut tries = 0;
+        while tracks.len() < tracks_total && tries < 50 && !arms.is_empty() {
+            tries += 1;
+            let (parts, pool) = arms[rng.random_range(0..arms.len())];
+            let Some((clip, frames, text)) = pick(&mut rng, pool, 60) else { continue };
+            let len = rng.random_range(60..=frames.min(160));
+            let start = rng.random_range(0..=at - len);
+            let names: Vec<String> = parts.iter().map(|p| p.name().to_string()).collect();
+            let clash = tracks.iter().any(|t: &BenchTrack| {
+                t.start < start + len && start < t.end && t.body_parts.iter().any(|b| names.contains(b))
+            });
+            if !clash {
+                tracks.push(BenchTrack { text, body_parts: names, start, end: start + len, clip });
+            }
+        }
+        if tracks.len() == tracks_total {
+            timelines.push(BenchTimeline { length: at, tracks });
+        }
+    }
+    Ok(Benchmark { version: BENCHMARK_VERSION, source: source.into(), split: split.to_string(), seed, timelines })
+}
+
+impl BenchTimeline {
+    pub fn timeline(&self) -> Timeline {
+        let tracks = self
+            .tracks
+            .iter()
+            .map(|t| Track {
+                text: t.text.clone(),
+                parts: t.body_parts.iter().filter_map(|b| BodyPart::parse(b)).collect(),
+                start: t.start,
+                end: t.end,
+            })
+            .collect();
+        Timeline { length: self.length, tracks }
+    }
+
+    /// The baseline's one text: the prompts in the order they start, joined.
+    pub fn joined_text(&self) -> String {
+        let mut t: Vec<&BenchTrack> = self.tracks.iter().collect();
+        t.sort_by_key(|t| t.start);
+        t.iter().map(|t| t.text.trim_end_matches('.')).collect::<Vec<_>>().join(" and ")
+    }
+
+    /// Frames where one track hands over to another (STMC's transition points).
+    pub fn boundaries(&self) -> Vec<usize> {
+        let mut b: Vec<usize> = self.tracks.iter().flat_map(|t| [t.start, t.end]).filter(|x| *x > 0 && *x < self.length).collect();
+        b.sort_unstable();
+        b.dedup();
+        b
+    }
+}
+
+/// Joints in the body's own frame: root-relative, each frame turned to face +Z.
+fn body_frame(pose: &Pose) -> Pose {
+    let p = Placement::of(pose);
+    let root_y = pose[0][1];
+    std::array::from_fn(|j| {
+        let q = p.invert(pose[j]);
+        [q[0], q[1] - root_y, q[2]]
+    })
+}
+
+/// STMC's transition distance at frames `points` (metres): the mean over joints of the
+/// displacement between frames `t - 1` and `t`, in the body's own frame.
+pub fn transition_distance(joints: &Joints, points: &[usize]) -> Vec<f64> {
+    points
+        .iter()
+        .filter(|&&t| t >= 1 && t < joints.len())
+        .map(|&t| {
+            let (a, b) = (body_frame(&joints.frames[t - 1]), body_frame(&joints.frames[t]));
+            (0..NUM_JOINTS).map(|j| (0..3).map(|i| (a[j][i] - b[j][i]).powi(2)).sum::<f64>().sqrt()).sum::<f64>() / NUM_JOINTS as f64
+        })
+        .collect()
+}
+
+/// A crop `[start, end)` of a motion as features in its own canonical frame.
+fn crop_features(joints: &Joints, start: usize, end: usize) -> Result<Features> {
+    let p = Placement::of(&joints.frames[start]);
+    let crop = Joints { frames: joints.frames[start..end].iter().map(|pose| pose.map(|q| p.invert(q))).collect() };
+    features_in_place(&crop).map_err(|e| PipelineError::Model(format!("a crop's features: {e}")))
+}
+
+/// One row of the table.
+#[derive(Clone, Debug, Serialize)]
+pub struct Row {
+    pub name: String,
+    pub crops: usize,
+    pub r_precision_top1: Option<f64>,
+    pub r_precision_top3: Option<f64>,
+    pub fid: f64,
+    /// Metres (STMC's table prints centimetres).
+    pub transition_distance_m: f64,
+    pub foot_skating_ratio: f64,
+    pub bone_range_worst_m: f64,
+    /// The fastest joint's speed at the 99.9th percentile of the frame steps (m/s).
+    pub speed_p999_m_per_s: f64,
+    pub seconds: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Report {
+    pub benchmark: String,
+    pub timelines: usize,
+    pub pad_frames: usize,
+    pub preset: &'static str,
+    pub seed: u64,
+    pub rows: Vec<Row>,
+}
+
+/// The figures of one row: `motions[k]` the whole motion of timeline `k` (the ground truth
+/// passes its crops directly).
+fn row(
+    name: &str,
+    evaluator: &Evaluator,
+    texts: &[Vec<f64>],
+    truth: &[Vec<f64>],
+    crops: &[Features],
+    transitions: Vec<f64>,
+    realism: &[Realism],
+    speeds: &[f64],
+    seconds: f64,
+) -> Row {
+    let motion = evaluator.motions(crops);
+    let r = r_precision(texts, &motion);
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    Row {
+        name: name.into(),
+        crops: crops.len(),
+        r_precision_top1: r.map(|r| r[0]),
+        r_precision_top3: r.map(|r| r[2]),
+        fid: if truth.len() >= 2 { fid(truth, &motion).max(0.0) } else { 0.0 },
+        transition_distance_m: mean(&transitions),
+        foot_skating_ratio: mean(&realism.iter().map(|r| r.foot_skating_ratio).collect::<Vec<_>>()),
+        bone_range_worst_m: mean(&realism.iter().map(|r| r.bone_range_worst_m).collect::<Vec<_>>()),
+        speed_p999_m_per_s: quantile(speeds, 0.999).unwrap_or(0.0),
+        seconds,
+    }
+}
+
+/// Run the benchmark: the ground truth, ours with no and merge pads, the joined text, the naive
+/// stitching. `progress` hears of every optimisation iteration.
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    generator: &Generator,
+    evaluator: &Evaluator,
+    dataset: &Dataset,
+    benchmark: &Benchmark,
+    name: &str,
+    pad_frames: usize,
+    seed: u64,
+    config: &GenerationConfig,
+    optimization: &OptimizationConfig,
+    progress: &mut dyn FnMut(u64),
+) -> Result<Report> {
+    let bench = &benchmark.timelines;
+    let crop_texts: Vec<&str> = bench.iter().flat_map(|t| t.tracks.iter().map(|x| x.text.as_str())).collect();
+    let texts = evaluator.texts(generator.embed(&crop_texts)?);
+    // The ground truth: each track's own clip, cut to the track's length.
+    let (mut gt_crops, mut gt_transitions, mut gt_realism, mut gt_speeds) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for t in bench.iter().flat_map(|t| &t.tracks) {
+        let mut joints = dataset.joints(&t.clip)?;
+        joints.frames.truncate(t.end - t.start);
+        let n = joints.len();
+        gt_transitions.extend(transition_distance(&joints, &[n / 4, n / 2, 3 * n / 4]));
+        gt_realism.push(Realism::of(&joints, FPS));
+        gt_speeds.extend(max_joint_speed(&joints, FPS));
+        gt_crops.push(crop_features(&joints, 0, n)?);
+    }
+    let truth = evaluator.motions(&gt_crops);
+    let mut rows = vec![row("ground truth (each track's clip)", evaluator, &texts, &truth, &gt_crops, gt_transitions, &gt_realism, &gt_speeds, 0.0)];
+    let measure = |name: &str, motions: &[Joints], seconds: f64| -> Result<Row> {
+        let mut crops = Vec::new();
+        let (mut transitions, mut realism, mut speeds) = (Vec::new(), Vec::new(), Vec::new());
+        for (t, joints) in bench.iter().zip(motions) {
+            for track in &t.tracks {
+                crops.push(crop_features(joints, track.start, track.end)?);
+            }
+            transitions.extend(transition_distance(joints, &t.boundaries()));
+            realism.push(Realism::of(joints, FPS));
+            speeds.extend(max_joint_speed(joints, FPS));
+        }
+        Ok(row(name, evaluator, &texts, &truth, &crops, transitions, &realism, &speeds, seconds))
+    };
+    let requests: Vec<TimelineRequest> =
+        bench.iter().enumerate().map(|(k, t)| TimelineRequest { timeline: t.timeline(), control: None, seed: seed + 1000 * k as u64 }).collect();
+    let mut stitched = None;
+    for (label, mode) in [("ours, no control pad", Pad::None), ("ours, merge control pad", Pad::Merge)] {
+        let clock = std::time::Instant::now();
+        let out = generator.generate_timelines(&requests, pad_frames, mode, config, true, optimization, &mut *progress)?;
+        let seconds = clock.elapsed().as_secs_f64() / bench.len() as f64;
+        let motions: Vec<Joints> = out.iter().map(|m| m.motion.joints.clone()).collect();
+        rows.push(measure(label, &motions, seconds)?);
+        stitched.get_or_insert_with(|| out.iter().map(|m| m.stitched.clone()).collect::<Vec<Joints>>());
+    }
+    rows.push(measure("naive stitching (per-prompt motions by body part)", &stitched.unwrap_or_default(), 0.0)?);
+    let clock = std::time::Instant::now();
+    let joined: Vec<LongRequest> = bench
+        .iter()
+        .enumerate()
+        .map(|(k, t)| LongRequest {
+            frames: t.length,
+            segments: vec![Segment { text: t.joined_text(), start: 0, end: t.length }],
+            control: Default::default(),
+            seed: seed + 1000 * k as u64,
+        })
+        .collect();
+    let out = generator.generate_long(&joined, config, true, optimization, &mut *progress)?;
+    let seconds = clock.elapsed().as_secs_f64() / bench.len() as f64;
+    rows.push(measure("one text joining the prompts", &out.into_iter().map(|m| m.joints).collect::<Vec<_>>(), seconds)?);
+    Ok(Report {
+        benchmark: name.into(),
+        timelines: bench.len(),
+        pad_frames,
+        preset: optimization.preset.name(),
+        seed,
+        rows,
+    })
+}
+
+/// The report's Markdown table.
+pub fn markdown(report: &Report) -> String {
+    let pct = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.1}", 100.0 * v));
+    let mut s = String::from(
+        "| Method | crops | R@1 | R@3 | FID | Transition (cm) | Foot skating | Worst bone range (cm) | Speed p99.9 (m/s) | s / timeline |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in &report.rows {
+        s += &format!(
+            "| {} | {} | {} | {} | {:.3} | {:.2} | {:.3} | {:.2} | {:.2} | {:.1} |\n",
+            r.name,
+            r.crops,
+            pct(r.r_precision_top1),
+            pct(r.r_precision_top3),
+            r.fid,
+            100.0 * r.transition_distance_m,
+            r.foot_skating_ratio,
+            100.0 * r.bone_range_worst_m,
+            r.speed_p999_m_per_s,
+            r.seconds
+        );
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_still_pose_has_no_transition_and_a_jump_has_one() {
+        let mut pose = [[0.0; 3]; NUM_JOINTS];
+        pose[1] = [0.1, 0.9, 0.0];
+        pose[2] = [-0.1, 0.9, 0.0];
+        pose[16] = [0.2, 1.4, 0.0];
+        pose[17] = [-0.2, 1.4, 0.0];
+        pose[0] = [0.0, 0.9, 0.0];
+        let mut frames = vec![pose; 4];
+        // Frame 2 walks 1 m forward: the body's own frame does not see it.
+        for p in frames[2..].iter_mut().flatten() {
+            p[2] += 1.0;
+        }
+        let joints = Joints { frames: frames.clone() };
+        assert!(transition_distance(&joints, &[1, 2, 3]).iter().all(|d| d.abs() < 1e-12));
+        // A wrist that jumps 22 cm moves the mean over 22 joints by 1 cm.
+        frames[3][21][1] += 0.22;
+        let d = transition_distance(&Joints { frames }, &[3]);
+        assert!((d[0] - 0.01).abs() < 1e-9, "{d:?}");
+    }
+
+    #[test]
+    fn labels_map_to_the_parts_they_move() {
+        assert_eq!(parts_of_label("walk-turn-left"), Some(&[BodyPart::Legs][..]));
+        assert_eq!(parts_of_label("wave-both-hands"), Some(&[BodyPart::LeftArm, BodyPart::RightArm][..]));
+        assert_eq!(parts_of_label("bow"), None);
+    }
+}
