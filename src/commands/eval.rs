@@ -113,7 +113,7 @@ pub enum Eval {
         #[command(flatten)]
         io: EvalIo,
         /// The benchmark's timelines (JSON, written once by --write-benchmark).
-        #[arg(long, default_value = "eval/timelines/bandai-namco-test.json")]
+        #[arg(long, default_value = "eval/harness/benchmarks/timelines-bandai-namco-test.json")]
         benchmark: PathBuf,
         /// Draw the benchmark from --data's split into --benchmark (refused if it exists) and stop.
         #[arg(long)]
@@ -140,6 +140,21 @@ pub enum Eval {
         sampler: SamplerArgs,
         #[command(flatten)]
         optimization: OptimizationArgs,
+    },
+    /// A generated timeline (`generate --timeline`'s output folder) checked track by track:
+    /// each track's crop by the physical text checks of its words (pass marks from --data's
+    /// train split), every frame step's fastest joint against the train clips' 99.9th
+    /// percentile, and the realism figures.
+    TimelineCheck {
+        /// The output folder (joints.npy, timeline.json).
+        #[arg(long)]
+        motion: PathBuf,
+        /// HumanML3D-layout dataset with Bandai-Namco clip names (the pass marks).
+        #[arg(long)]
+        data: PathBuf,
+        /// Write the check as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
     },
     /// Control error against real motions' joints (the clips' own ground truth as targets): the
     /// model's control (its Logits Regularizer and Logits Optimization as --preset says) and the
@@ -189,6 +204,7 @@ pub fn run(cmd: Eval, backend: Option<Backend>) -> Result<()> {
     match cmd {
         Eval::TextChecks { io, split, seeds, sampler } => text_checks(io, split, seeds, sampler.config()?, backend),
         Eval::Control { io, args } => control(io, &args, backend),
+        Eval::TimelineCheck { motion, data, json } => timeline_check(&motion, &data, json.as_deref()),
         Eval::Timeline { io, benchmark, write_benchmark, timelines, split, limit, pad_frames, seed, markdown, sampler, optimization } => {
             let t = TimelineEval { benchmark, write_benchmark, timelines, split, limit, pad_frames, seed, markdown };
             timeline(io, t, sampler.config()?, optimization.config()?, backend)
@@ -523,6 +539,34 @@ fn timeline(io: EvalIo, t: TimelineEval, config: GenerationConfig, optimization:
     }
     if let Some(path) = &io.json {
         maskcontrol_data::fsutil::write_text_atomic(path, &serde_json::to_string_pretty(&report)?)?;
+    }
+    Ok(())
+}
+
+fn timeline_check(motion: &std::path::Path, data: &std::path::Path, json: Option<&std::path::Path>) -> Result<()> {
+    let joints = maskcontrol_data::humanml3d::read_joints(&motion.join("joints.npy"))?;
+    let timeline = maskcontrol_pipeline::timeline::Timeline::read(&motion.join("timeline.json"))?;
+    let dataset = Dataset::open(data)?;
+    let check = maskcontrol_harness::timeline::check_motion(&dataset, &joints, &timeline, 196)?;
+    for t in &check.tracks {
+        let verdict = match t.pass {
+            Some(true) => "pass",
+            Some(false) => "FAIL",
+            None => "no check",
+        };
+        println!("{:>5}..{:<5} {:<8} {}  ({:?})", t.start, t.end, verdict, t.text, t.measures);
+    }
+    println!(
+        "{} frames: fastest joint {:.2} m/s, {} frame steps above the train clips' 99.9th percentile {:.2} m/s; foot skating {:.3}, worst bone range {:.2} cm",
+        check.frames,
+        check.fastest_m_per_s,
+        check.steps_above,
+        check.data_speed_p999_m_per_s,
+        check.realism.foot_skating_ratio,
+        check.realism.bone_range_worst_m * 100.0
+    );
+    if let Some(path) = json {
+        maskcontrol_data::fsutil::write_text_atomic(path, &serde_json::to_string_pretty(&check)?)?;
     }
     Ok(())
 }

@@ -497,7 +497,13 @@ impl crate::Generator {
         }
         let mut prompts: BTreeMap<(usize, usize), Features> = BTreeMap::new();
         let batch: Vec<Request> = short.iter().map(|(_, r)| r.clone()).collect();
-        for ((key, _), f) in short.iter().zip(self.generate(&batch, config)?) {
+        let decoded = self.generate(&batch, config)?;
+        // The body stage plants their feet, so the stitched motion's legs do not skate.
+        let settled = match optimization.body.is_on() {
+            true => self.settle(&decoded, &optimization.body, &mut *progress)?.into_iter().map(|(f, _)| f).collect(),
+            false => decoded,
+        };
+        for ((key, _), f) in short.iter().zip(settled) {
             prompts.insert(*key, f);
         }
         let batch: Vec<LongRequest> = long.iter().map(|(_, r)| r.clone()).collect();

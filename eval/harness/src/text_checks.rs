@@ -132,18 +132,27 @@ fn rates(passes: &[(Expectation, usize, usize)]) -> (BTreeMap<String, f64>, f64)
     (by_kind, p as f64 / n.max(1) as f64)
 }
 
+fn pass_marks(train: &[(String, Expectation, Joints)], dataset: &Dataset) -> Result<Thresholds> {
+    let measured: Vec<(Expectation, Measures)> = train.iter().map(|(_, k, j)| (*k, Measures::of(j, FPS))).collect();
+    Thresholds::from_ground_truth(&measured).ok_or_else(|| {
+        PipelineError::Input(format!(
+            "{}: the train split lacks walk, wave or raise-hand clips to set the pass marks",
+            dataset.root.display()
+        ))
+    })
+}
+
+/// The pass marks from the train split's real clips (cut to `max_frames`), as [`run`] sets them.
+pub fn train_pass_marks(dataset: &Dataset, max_frames: usize) -> Result<Thresholds> {
+    pass_marks(&labelled_clips(dataset, Split::Train, max_frames)?, dataset)
+}
+
 /// Run the checks: thresholds and prompt lengths (the median real length of each kind) from the
 /// training split, the ground truth of `split`, `seeds` per prompt.
 pub fn run(generator: &Generator, dataset: &Dataset, split: Split, seeds: &[u64], config: &GenerationConfig) -> Result<Report> {
     let lengths = generator.lengths();
     let train = labelled_clips(dataset, Split::Train, lengths.max_frames)?;
-    let measured: Vec<(Expectation, Measures)> = train.iter().map(|(_, k, j)| (*k, Measures::of(j, FPS))).collect();
-    let thresholds = Thresholds::from_ground_truth(&measured).ok_or_else(|| {
-        PipelineError::Input(format!(
-            "{}: the train split lacks walk, wave or raise-hand clips to set the pass marks",
-            dataset.root.display()
-        ))
-    })?;
+    let thresholds = pass_marks(&train, dataset)?;
     let frames_of = |kind: Expectation| {
         let mut v: Vec<usize> = train.iter().filter(|(_, k, _)| *k == kind).map(|(_, _, j)| j.frames.len()).collect();
         v.sort_unstable();

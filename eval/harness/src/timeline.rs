@@ -18,6 +18,7 @@ use maskcontrol_control::OptimizationConfig;
 use maskcontrol_data::bandai::parse_bandai_name;
 use maskcontrol_data::humanml3d::{Dataset, Split, FPS};
 use maskcontrol_metrics::realism::{max_joint_speed, quantile, Realism};
+use maskcontrol_metrics::physical::{Expectation, Measures, Side, Thresholds};
 use maskcontrol_metrics::text_motion::{fid, r_precision};
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::{features_in_place, Features, Joints, Pose, NUM_JOINTS};
@@ -367,6 +368,88 @@ pub fn markdown(report: &Report) -> String {
     s
 }
 
+/// What a prompt asks of its body part, as the physical checks can tell from its words: a
+/// walk, or waving or raising the hand of a named side.
+pub fn expectation_of_text(text: &str) -> Option<Expectation> {
+    let t = text.to_lowercase();
+    let side = if t.contains("right") { Some(Side::Right) } else if t.contains("left") { Some(Side::Left) } else { None };
+    if t.contains("wave") || t.contains("waving") {
+        side.map(Expectation::Wave)
+    } else if t.contains("raise") || t.contains("lift") {
+        side.map(Expectation::RaiseHand)
+    } else if t.contains("walk") {
+        Some(Expectation::Walk)
+    } else {
+        None
+    }
+}
+
+/// One track of a generated timeline against its prompt.
+#[derive(Clone, Debug, Serialize)]
+pub struct TrackCheck {
+    pub text: String,
+    pub start: usize,
+    pub end: usize,
+    pub expectation: Option<Expectation>,
+    pub measures: Measures,
+    /// `None` where the words name no check.
+    pub pass: Option<bool>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct MotionCheck {
+    pub frames: usize,
+    pub thresholds: Thresholds,
+    pub tracks: Vec<TrackCheck>,
+    /// The 99.9th percentile of the train split's frame steps (fastest joint, m/s).
+    pub data_speed_p999_m_per_s: f64,
+    pub fastest_m_per_s: f64,
+    /// Frame steps above the data's 99.9th percentile.
+    pub steps_above: usize,
+    pub realism: Realism,
+}
+
+/// A generated timeline's motion checked track by track: each track's crop by the physical
+/// checks of its words (an arm's wave or raise on its own, whatever the legs do: the pass marks
+/// of the wrist, not the "stays in place" of a whole-body check), and every frame step's fastest
+/// joint against the train split's 99.9th percentile.
+pub fn check_motion(dataset: &Dataset, joints: &Joints, timeline: &Timeline, max_frames: usize) -> Result<MotionCheck> {
+    let thresholds = crate::text_checks::train_pass_marks(dataset, max_frames)?;
+    let mut data = Vec::new();
+    for id in dataset.ids(Split::Train)?.into_iter().filter(|id| !id.starts_with('M')) {
+        data.extend(max_joint_speed(&dataset.joints(&id)?, FPS));
+    }
+    let p999 = quantile(&data, 0.999).unwrap_or(0.0);
+    let tracks = timeline
+        .tracks
+        .iter()
+        .map(|t| {
+            let crop = Joints { frames: joints.frames[t.start..t.end.min(joints.len())].to_vec() };
+            let m = Measures::of(&crop, FPS);
+            let e = expectation_of_text(&t.text);
+            let pass = e.map(|e| match e {
+                Expectation::Walk => thresholds.pass(e, &m),
+                Expectation::Wave(side) => {
+                    let i = usize::from(side == Side::Right);
+                    m.activity[i] >= thresholds.wave_activity && m.activity[i] > m.activity[1 - i]
+                }
+                Expectation::RaiseHand(side) => m.lift[usize::from(side == Side::Right)] >= thresholds.raise_lift,
+            });
+            TrackCheck { text: t.text.clone(), start: t.start, end: t.end, expectation: e, measures: m, pass }
+        })
+        .collect();
+    let speeds = max_joint_speed(joints, FPS);
+    Ok(MotionCheck {
+        frames: joints.len(),
+        thresholds,
+        tracks,
+        data_speed_p999_m_per_s: p999,
+        fastest_m_per_s: speeds.iter().copied().fold(0.0, f64::max),
+        steps_above: speeds.iter().filter(|v| **v > p999).count(),
+        realism: Realism::of(joints, FPS),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -390,6 +473,14 @@ mod tests {
         frames[3][21][1] += 0.22;
         let d = transition_distance(&Joints { frames }, &[3]);
         assert!((d[0] - 0.01).abs() < 1e-9, "{d:?}");
+    }
+
+    #[test]
+    fn prompts_name_their_checks() {
+        assert_eq!(expectation_of_text("a person waves the right hand"), Some(Expectation::Wave(Side::Right)));
+        assert_eq!(expectation_of_text("someone lifts the left arm up"), Some(Expectation::RaiseHand(Side::Left)));
+        assert_eq!(expectation_of_text("a person walks forward"), Some(Expectation::Walk));
+        assert_eq!(expectation_of_text("a person bows"), None);
     }
 
     #[test]
