@@ -2,12 +2,12 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
+use maskcontrol_control::OptimizationConfig;
 use maskcontrol_data::humanml3d::{Dataset, Split};
 use maskcontrol_harness::control::{Density, Protocol, Summary};
 use maskcontrol_harness::table::{Event, Settings};
 use maskcontrol_harness::text_motion::{self, Evaluator, TextMotionScores};
 use maskcontrol_harness::{figures, table, text_checks};
-use maskcontrol_control::OptimizationConfig;
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_pipeline::Generator;
 use maskcontrol_regularizer::{ControlGuidance, RegularizerSettings};
@@ -490,7 +490,13 @@ struct TimelineEval {
     markdown: Option<PathBuf>,
 }
 
-fn timeline(io: EvalIo, t: TimelineEval, config: GenerationConfig, optimization: OptimizationConfig, backend: Option<Backend>) -> Result<()> {
+fn timeline(
+    io: EvalIo,
+    t: TimelineEval,
+    config: GenerationConfig,
+    optimization: OptimizationConfig,
+    backend: Option<Backend>,
+) -> Result<()> {
     use maskcontrol_harness::timeline::{make_benchmark, markdown, run, Benchmark};
     if t.write_benchmark {
         if t.benchmark.exists() {

@@ -53,8 +53,8 @@ pub fn run(a: &GenerateArgs, control: Option<ControlInput>, length: usize, backe
                 seeds.iter().map(|s| TimelineRequest { timeline: t.clone(), control: control.clone(), seed: *s }).collect();
             let mode = if a.pad == PadArg::Merge { Pad::Merge } else { Pad::None };
             let bar = super::progress_bar(windows * per_window * 2, "optimisation iterations");
-            let out =
-                generator.generate_timelines(&requests, a.pad_frames, mode, &config, !a.no_regularizer, &optimization, &mut |n| bar.inc(n))?;
+            let out = generator
+                .generate_timelines(&requests, a.pad_frames, mode, &config, !a.no_regularizer, &optimization, &mut |n| bar.inc(n))?;
             bar.finish_and_clear();
             out.into_iter().map(|m| (m.motion, Some(m.stitched))).unzip()
         }

@@ -123,10 +123,7 @@ impl Objective {
         let w = targets.weights();
         let sq = (joints.clone() - targets.positions.clone()).square() * w.clone();
         let count = w.clone().detach().reshape([b, f * j]).sum_dim(1).reshape([b]);
-        // The loss weighs each target by its importance (1 unless faded); the distances
-        // reported are plain.
-        let weighted = sq.clone() * targets.importance();
-        let loss = weighted.reshape([b, f * j * 3]).sum_dim(1).reshape([b]) / (count.clone() * 3.0).clamp_min(1.0);
+        let loss = sq.clone().reshape([b, f * j * 3]).sum_dim(1).reshape([b]) / (count.clone() * 3.0).clamp_min(1.0);
         let distance = sq.detach().sum_dim(3).sqrt().reshape([b, f * j]);
         let mean = distance.clone().sum_dim(1).reshape([b]) / count.clamp_min(1.0);
         (loss, distance.max_dim(1).reshape([b]), mean)

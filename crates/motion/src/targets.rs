@@ -8,14 +8,10 @@ use crate::skeleton::NUM_JOINTS;
 /// Target joint positions G `[b, frames, 22, 3]` (metres, HumanML3D's frame) and which of them
 /// are controlled, M `[b, frames, 22]`. The mask is explicit: a target at the origin is a
 /// target (the reference's "xyz sums to zero means no control" is §9 item 14's trap).
-/// Each controlled entry also has an importance in (0, 1] for Logits Optimization (1 unless
-/// [`ControlTargets::with_importance`] says otherwise: a timeline's merge pads fade their
-/// targets out); the Logits Regularizer reads the mask alone.
 #[derive(Clone, Debug)]
 pub struct ControlTargets {
     pub positions: Tensor<4>,
     pub mask: Tensor<3, Bool>,
-    importance: Option<Tensor<3>>,
 }
 
 impl ControlTargets {
@@ -24,24 +20,7 @@ impl ControlTargets {
         assert_eq!(mask.dims(), [b, f, j], "control mask shape");
         // Uncontrolled entries hold zero, so that nothing leaks through the products below.
         let positions = positions * mask.clone().float().unsqueeze_dim::<4>(3);
-        Self { positions, mask, importance: None }
-    }
-
-    /// The same targets with an importance per entry `[b, frames, 22]` (uncontrolled entries
-    /// are zeroed whatever it says).
-    pub fn with_importance(mut self, importance: Tensor<3>) -> Self {
-        assert_eq!(importance.dims(), self.mask.dims(), "importance shape");
-        self.importance = Some(importance * self.mask.clone().float());
-        self
-    }
-
-    /// What each target weighs in Logits Optimization's target term, `[b, frames, 22, 1]`: the
-    /// mask, scaled by the importance when there is one.
-    pub fn importance(&self) -> Tensor<4> {
-        match &self.importance {
-            Some(w) => w.clone().unsqueeze_dim::<4>(3),
-            None => self.weights(),
-        }
+        Self { positions, mask }
     }
 
     /// No target anywhere, `[b, frames, 22]`.
@@ -67,10 +46,6 @@ impl ControlTargets {
     }
 
     pub fn to_device(&self, device: &Device) -> Self {
-        Self {
-            positions: self.positions.clone().to_device(device),
-            mask: self.mask.clone().to_device(device),
-            importance: self.importance.as_ref().map(|w| w.clone().to_device(device)),
-        }
+        Self { positions: self.positions.clone().to_device(device), mask: self.mask.clone().to_device(device) }
     }
 }

@@ -53,10 +53,6 @@ pub struct ControlInput {
     /// Keep the feet at or above the floor (Logits Optimization only).
     pub floor: bool,
     pub weights: Weights,
-    /// Importance below 1 of some targets, by (frame, joint): a timeline's merge pads fade the
-    /// neighbours' targets out ([`crate::timeline`]); every other target weighs 1. Not part of
-    /// the file format.
-    pub fades: BTreeMap<(usize, usize), f32>,
 }
 
 #[derive(Deserialize)]
@@ -241,7 +237,6 @@ impl ControlInput {
             obstacles,
             floor: file.floor,
             weights: file.weights,
-            fades: BTreeMap::new(),
         })
     }
 
@@ -385,19 +380,6 @@ impl ControlInput {
             positions[i * 3..i * 3 + 3].copy_from_slice(&t.position);
         }
         (positions, mask)
-    }
-
-    /// Each target's importance on a canvas of `frames` (flattened `[frames][22]`), 1 unless
-    /// faded; `None` when nothing is faded.
-    pub fn importance(&self, frames: usize) -> Option<Vec<f32>> {
-        if self.fades.is_empty() {
-            return None;
-        }
-        let mut w = vec![0.0f32; frames * NUM_JOINTS];
-        for t in self.targets.iter().filter(|t| t.frame < frames) {
-            w[t.frame * NUM_JOINTS + t.joint] = self.fades.get(&(t.frame, t.joint)).copied().unwrap_or(1.0);
-        }
-        Some(w)
     }
 }
 

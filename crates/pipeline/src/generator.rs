@@ -365,22 +365,17 @@ impl Generator {
 
     /// Control targets `[b, frames, 22, 3]` on the canvas.
     pub fn targets(&self, controls: &[ControlInput], frames: usize) -> ControlTargets {
-        let (mut positions, mut mask, mut importance) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut positions, mut mask) = (Vec::new(), Vec::new());
         for c in controls {
             let (p, m) = c.dense(frames);
-            importance.extend(c.importance(frames).unwrap_or_else(|| m.iter().map(|on| f32::from(u8::from(*on))).collect()));
             positions.extend(p);
             mask.extend(m);
         }
         let b = controls.len();
-        let targets = ControlTargets::new(
+        ControlTargets::new(
             Tensor::from_data(TensorData::new(positions, [b, frames, NUM_JOINTS, 3]), &self.device),
             Tensor::from_data(TensorData::new(mask, [b, frames, NUM_JOINTS]), &self.device),
-        );
-        match controls.iter().any(|c| !c.fades.is_empty()) {
-            true => targets.with_importance(Tensor::from_data(TensorData::new(importance, [b, frames, NUM_JOINTS]), &self.device)),
-            false => targets,
-        }
+        )
     }
 
     /// The lengths this model generates.

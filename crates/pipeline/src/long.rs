@@ -160,12 +160,6 @@ fn window_control(request: &LongRequest, window: &Range<usize>, placement: &Plac
             targets.insert((k, j), placement.invert(*p).map(|v| v as f32));
         }
     }
-    let fades = c
-        .fades
-        .iter()
-        .filter(|((f, _), _)| window.contains(f) && *f - window.start >= pinned.len())
-        .map(|((f, j), w)| ((f - window.start, *j), *w))
-        .collect();
     ControlInput {
         length: Some(window.len()),
         text: None,
@@ -173,7 +167,6 @@ fn window_control(request: &LongRequest, window: &Range<usize>, placement: &Plac
         obstacles: c.obstacles.iter().map(|o| Sphere { center: placement.invert_f32(o.center), ..o.clone() }).collect(),
         floor: c.floor,
         weights: c.weights,
-        fades,
     }
 }
 
@@ -306,11 +299,7 @@ fn whole_report(
 /// `n` equal spans over `frames` frames, one per text.
 pub fn equal_segments(texts: &[String], frames: usize) -> Vec<Segment> {
     let n = texts.len().max(1);
-    texts
-        .iter()
-        .enumerate()
-        .map(|(i, t)| Segment { text: t.clone(), start: i * frames / n, end: (i + 1) * frames / n })
-        .collect()
+    texts.iter().enumerate().map(|(i, t)| Segment { text: t.clone(), start: i * frames / n, end: (i + 1) * frames / n }).collect()
 }
 
 #[cfg(test)]
@@ -324,7 +313,16 @@ mod tests {
         assert_eq!(plan_windows(120, &[], &rule, OVERLAP), vec![0..120]);
         assert_eq!(plan_windows(30, &[], &rule, OVERLAP), vec![0..40], "rounded up to the shortest, cropped later");
         assert_eq!(plan_windows(121, &[], &rule, OVERLAP), vec![0..124]);
-        for (frames, cuts) in [(197, vec![]), (200, vec![]), (353, vec![]), (400, vec![]), (1200, vec![]), (1201, vec![]), (300, vec![100, 200]), (600, vec![20, 30, 590])] {
+        for (frames, cuts) in [
+            (197, vec![]),
+            (200, vec![]),
+            (353, vec![]),
+            (400, vec![]),
+            (1200, vec![]),
+            (1201, vec![]),
+            (300, vec![100, 200]),
+            (600, vec![20, 30, 590]),
+        ] {
             let plan = plan_windows(frames, &cuts, &rule, OVERLAP);
             assert_eq!(plan[0].start, 0);
             assert_eq!(plan.last().unwrap().end, frames, "{frames}: {plan:?}");

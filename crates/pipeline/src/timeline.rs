@@ -18,16 +18,21 @@
 //!    ([`Timeline::assign`]): in each stretch between two track boundaries the track with the
 //!    legs (else the one with the most parts) takes the whole body and the others override
 //!    their own parts; the motion these assignments stitch together ([`compose`]);
-//! 3. every body part's joints pinned to that stitched motion ([`Timeline::targets`]), except
-//!    around the frames where a part changes prompt: uncontrolled there ([`Pad::None`], the
-//!    paper's "No Control Pad") or with the neighbours' targets fading out towards the change
-//!    ([`Pad::Merge`], "Merge Control Pad"); then the whole motion is generated from a blank
-//!    canvas without text.
+//! 3. every body part's joints pinned to that stitched motion ([`Timeline::targets`]); around
+//!    the frames where a part changes prompt the targets are left out ([`Pad::None`], the
+//!    paper's "No Control Pad"), or the stitched motion there cross-fades from one neighbour's
+//!    motion to the other's, the weight of each falling linearly across the pad ([`Pad::Merge`],
+//!    "Merge Control Pad": each prompt's motion reaches into the pads, step 1); then the whole
+//!    motion is generated from a blank canvas without text.
+//!
+//! Why the merge cross-fades positions rather than target weights: an optimiser that meets
+//! every target (L-BFGS, the polish) meets a target of weight 0.1 as exactly as one of weight 1,
+//! so fading weights would leave the jump where it is.
 
 use std::collections::BTreeMap;
 use std::ops::Range;
 
-use maskcontrol_motion::features::RIC;
+use maskcontrol_motion::features::{FEATURE_DIM, RIC};
 use maskcontrol_motion::{recover_from_ric, Features, Joints};
 use serde::Deserialize;
 
@@ -134,7 +139,7 @@ pub struct Timeline {
 pub enum Pad {
     /// Uncontrolled ("No Control Pad").
     None,
-    /// The neighbouring prompts' targets, fading out towards the change ("Merge Control Pad").
+    /// Controlled, by a cross-fade of the neighbouring prompts' motions ("Merge Control Pad").
     Merge,
 }
 
@@ -183,7 +188,10 @@ impl Timeline {
         match value.get("version") {
             Some(v) if v.as_u64() == Some(TIMELINE_VERSION as u64) => {}
             Some(v) => {
-                return Err(problem(origin, format!("timeline version {v} is not supported (this program reads version {TIMELINE_VERSION})")))
+                return Err(problem(
+                    origin,
+                    format!("timeline version {v} is not supported (this program reads version {TIMELINE_VERSION})"),
+                ))
             }
             None => return Err(problem(origin, format!("no \"version\" field (expected \"version\": {TIMELINE_VERSION})"))),
         }
@@ -329,37 +337,55 @@ impl Timeline {
         self.tracks.iter().map(|t| t.start.saturating_sub(pad)..(t.end + pad).min(self.length)).collect()
     }
 
+    /// Where each part's positions come from at `frame`: its owner, or within `pad` frames of a
+    /// change of owner with [`Pad::Merge`], both neighbours with weights that fade linearly
+    /// from one to the other across the pad.
+    fn sources(
+        &self,
+        assign: &BTreeMap<BodyPart, Vec<Assignment>>,
+        part: BodyPart,
+        frame: usize,
+        pad: usize,
+        mode: Pad,
+    ) -> Vec<(usize, f64)> {
+        let list = &assign[&part];
+        if mode == Pad::Merge && pad > 0 {
+            for w in list.windows(2) {
+                let change = w[1].frames.start;
+                if frame + pad >= change && frame < change + pad {
+                    let a = (frame + pad - change) as f64 + 0.5;
+                    let alpha = a / (2 * pad) as f64;
+                    return vec![(w[0].track, 1.0 - alpha), (w[1].track, alpha)];
+                }
+            }
+        }
+        let owner = list.iter().find(|a| a.frames.contains(&frame)).map(|a| a.track).expect("every frame is assigned");
+        vec![(owner, 1.0)]
+    }
+
+    /// Whether `frame` is within `pad` frames of a change of prompt on `part`.
+    fn in_pad(list: &[Assignment], frame: usize, pad: usize) -> bool {
+        list.windows(2).any(|w| frame + pad >= w[1].frames.start && frame < w[1].frames.start + pad)
+    }
+
     /// Step 3's control: each body part's controlled joints at every frame, where the stitched
-    /// `composite` puts them, except within `pad` frames on either side of a change of prompt
-    /// on that part (uncontrolled with [`Pad::None`]; the neighbour's target with an importance
-    /// falling linearly towards the change with [`Pad::Merge`]).
+    /// `composite` puts them; with [`Pad::None`], none within `pad` frames on either side of a
+    /// change of prompt on that part (the composite there is the neighbours' cross-fade with
+    /// [`Pad::Merge`], and kept).
     pub fn targets(&self, composite: &Joints, pad: usize, mode: Pad) -> ControlInput {
         let mut targets = Vec::new();
-        let mut fades = BTreeMap::new();
         for (part, list) in self.assign() {
-            let changes: Vec<usize> = list.windows(2).map(|w| w[1].frames.start).collect();
             for frame in 0..self.length.min(composite.len()) {
-                // The nearest change of prompt on this part, and which side of it the frame is.
-                let near = changes.iter().map(|&c| (c, frame as i64 - c as i64)).min_by_key(|(_, d)| d.unsigned_abs());
-                let importance = match near {
-                    Some((_, d)) if d < 0 && (-d) as usize <= pad => (-d) as f32 / (pad + 1) as f32,
-                    Some((_, d)) if d >= 0 && (d as usize) < pad => (d + 1) as f32 / (pad + 1) as f32,
-                    _ => 1.0,
-                };
-                if importance < 1.0 && mode == Pad::None {
+                if mode == Pad::None && Self::in_pad(&list, frame, pad) {
                     continue;
                 }
                 for &joint in part.controlled() {
-                    let position = composite.frames[frame][joint].map(|v| v as f32);
-                    targets.push(Target { frame, joint, position });
-                    if importance < 1.0 {
-                        fades.insert((frame, joint), importance);
-                    }
+                    targets.push(Target { frame, joint, position: composite.frames[frame][joint].map(|v| v as f32) });
                 }
             }
         }
         targets.sort_by_key(|t| (t.frame, t.joint));
-        ControlInput { length: Some(self.length), targets, fades, ..ControlInput::default() }
+        ControlInput { length: Some(self.length), targets, ..ControlInput::default() }
     }
 }
 
@@ -375,11 +401,8 @@ fn part_names() -> String {
 /// off the upper spine) with its own track's offsets from that joint, so that every part keeps
 /// its own track's bones. The frames where a part changes prompt jump; step 3 leaves them to
 /// the generation.
-pub fn compose(timeline: &Timeline, prompts: &[Features], spans: &[Range<usize>]) -> Joints {
+pub fn compose(timeline: &Timeline, prompts: &[Features], spans: &[Range<usize>], pad: usize, mode: Pad) -> Joints {
     let assign = timeline.assign();
-    let owner = |part: BodyPart, frame: usize| -> usize {
-        assign[&part].iter().find(|a| a.frames.contains(&frame)).map(|a| a.track).expect("every frame is assigned")
-    };
     // The joint each part hangs off (none for the legs, which carry the root).
     const ORDER: [(BodyPart, Option<usize>); 5] = [
         (BodyPart::Legs, None),
@@ -388,7 +411,7 @@ pub fn compose(timeline: &Timeline, prompts: &[Features], spans: &[Range<usize>]
         (BodyPart::LeftArm, Some(9)),
         (BodyPart::RightArm, Some(9)),
     ];
-    let ric = |row: &[f64; maskcontrol_motion::FEATURE_DIM], j: usize| -> [f64; 3] {
+    let ric = |row: &[f64; FEATURE_DIM], j: usize| -> [f64; 3] {
         match j {
             0 => [0.0, row[3], 0.0],
             _ => std::array::from_fn(|i| row[RIC.start + 3 * (j - 1) + i]),
@@ -400,17 +423,26 @@ pub fn compose(timeline: &Timeline, prompts: &[Features], spans: &[Range<usize>]
             let f = &prompts[track].frames;
             f[(t.saturating_sub(spans[track].start)).min(f.len() - 1)]
         };
-        let mut row = source(owner(BodyPart::Legs, t));
+        // The legs' rows (root channels and all) mixed as their sources say.
+        let mut row = [0.0; FEATURE_DIM];
+        for (track, w) in timeline.sources(&assign, BodyPart::Legs, t, pad, mode) {
+            row.iter_mut().zip(source(track)).for_each(|(r, v)| *r += w * v);
+        }
         for (part, attach) in ORDER {
             let Some(a) = attach else { continue };
-            let from = source(owner(part, t));
-            let (base, theirs) = (ric(&row, a), ric(&from, a));
-            for &j in part.joints() {
-                let p = ric(&from, j);
-                let at = RIC.start + 3 * (j - 1);
-                for i in 0..3 {
-                    row[at + i] = base[i] + p[i] - theirs[i];
+            let base = ric(&row, a);
+            let mut offsets = vec![[0.0; 3]; part.joints().len()];
+            for (track, w) in timeline.sources(&assign, part, t, pad, mode) {
+                let from = source(track);
+                let theirs = ric(&from, a);
+                for (o, &j) in offsets.iter_mut().zip(part.joints()) {
+                    let p = ric(&from, j);
+                    (0..3).for_each(|i| o[i] += w * (p[i] - theirs[i]));
                 }
+            }
+            for (o, &j) in offsets.iter().zip(part.joints()) {
+                let at = RIC.start + 3 * (j - 1);
+                (0..3).for_each(|i| row[at + i] = base[i] + o[i]);
             }
         }
         features.frames.push(row);
@@ -445,7 +477,6 @@ pub fn with_control(mut timeline: ControlInput, file: &ControlInput) -> ControlI
         taken.extend(BodyPart::Legs.controlled());
     }
     timeline.targets.retain(|t| !taken.contains(&t.joint));
-    timeline.fades.retain(|(_, j), _| !taken.contains(j));
     timeline.targets.extend(file.targets.iter().copied());
     timeline.targets.sort_by_key(|t| (t.frame, t.joint));
     timeline.obstacles = file.obstacles.clone();
@@ -515,7 +546,7 @@ impl crate::Generator {
         let mut stitched = Vec::with_capacity(requests.len());
         for (k, r) in requests.iter().enumerate() {
             let own: Vec<Features> = (0..r.timeline.tracks.len()).map(|i| prompts[&(k, i)].clone()).collect();
-            let composite = compose(&r.timeline, &own, &spans[k]);
+            let composite = compose(&r.timeline, &own, &spans[k], pad, mode);
             let control = r.timeline.targets(&composite, pad, mode);
             let control = match &r.control {
                 Some(file) => with_control(control, file),
@@ -604,10 +635,9 @@ mod tests {
 
     #[test]
     fn seconds_are_twenty_frames() {
-        let t = parse(
-            r#"{"version": 1, "unit": "seconds", "tracks": [{"text": "walks", "body_parts": ["legs"], "start": 0, "end": 6.5}]}"#,
-        )
-        .unwrap();
+        let t =
+            parse(r#"{"version": 1, "unit": "seconds", "tracks": [{"text": "walks", "body_parts": ["legs"], "start": 0, "end": 6.5}]}"#)
+                .unwrap();
         assert_eq!((t.length, t.tracks[0].end), (130, 130));
     }
 
@@ -621,10 +651,16 @@ mod tests {
             (r#"{"version": 1, "tracks": [{"text": "x", "body_parts": [], "start": 0, "end": 50}]}"#, "no body parts"),
             (r#"{"version": 1, "tracks": [{"text": " ", "body_parts": ["legs"], "start": 0, "end": 50}]}"#, "empty text"),
             (r#"{"version": 1, "tracks": [{"text": "x", "body_parts": ["legs"], "start": 50, "end": 50}]}"#, "not after its start"),
-            (r#"{"version": 1, "length": 40, "tracks": [{"text": "x", "body_parts": ["legs"], "start": 0, "end": 50}]}"#, "beyond the length 40"),
+            (
+                r#"{"version": 1, "length": 40, "tracks": [{"text": "x", "body_parts": ["legs"], "start": 0, "end": 50}]}"#,
+                "beyond the length 40",
+            ),
             (r#"{"version": 1, "tracks": [{"text": "x", "body_parts": ["legs"], "start": 0.5, "end": 50}]}"#, "not a whole frame"),
             (r#"{"version": 1, "tracks": [{"text": "x", "body_parts": ["legs"], "start": -1, "end": 50}]}"#, "not a time"),
-            (r#"{"version": 1, "unit": "hours", "tracks": [{"text": "x", "body_parts": ["legs"], "start": 0, "end": 50}]}"#, "unit \"hours\""),
+            (
+                r#"{"version": 1, "unit": "hours", "tracks": [{"text": "x", "body_parts": ["legs"], "start": 0, "end": 50}]}"#,
+                "unit \"hours\"",
+            ),
             (
                 r#"{"version": 1, "tracks": [{"text": "x", "body_parts": ["legs"], "start": 0, "end": 50},
                 {"text": "y", "body_parts": ["legs", "head"], "start": 40, "end": 90}]}"#,
@@ -663,7 +699,7 @@ mod tests {
         let spans = t.prompt_spans(10);
         assert_eq!(spans, vec![0..400, 70..210]);
         let prompts = vec![tagged(0, 400), tagged(1, 140)];
-        let joints = compose(&t, &prompts, &spans);
+        let joints = compose(&t, &prompts, &spans, 5, Pad::None);
         assert_eq!(joints.len(), 400);
         let x = |frame: usize, joint: usize| joints.frames[frame][joint][0];
         assert_eq!(x(100, 21), 9.0 + 2.0 * (21.0 - 9.0), "the right wrist: the walk's spine3 plus the wave's offset from it");
@@ -673,21 +709,23 @@ mod tests {
     }
 
     #[test]
-    fn pads_leave_or_fade_the_frames_around_a_change() {
+    fn pads_leave_out_or_cross_fade_the_frames_around_a_change() {
         let t = parse(WALK_AND_WAVE).unwrap();
-        let composite = Joints { frames: vec![[[0.0; 3]; NUM_JOINTS]; 400] };
-        let none = t.targets(&composite, 5, Pad::None);
+        let prompts = vec![tagged(0, 400), tagged(1, 140)];
+        let spans = t.prompt_spans(5);
+        let none = t.targets(&compose(&t, &prompts, &spans, 5, Pad::None), 5, Pad::None);
         let on = |c: &ControlInput, frame: usize, joint: usize| c.targets.iter().any(|x| x.frame == frame && x.joint == joint);
         assert!(on(&none, 74, 21) && !on(&none, 75, 21) && !on(&none, 84, 21) && on(&none, 85, 21));
         assert!(on(&none, 80, 20), "the left arm does not change there");
         assert!(!on(&none, 80, 12), "the neck is not a controlled joint");
-        assert!(none.fades.is_empty());
-        let merge = t.targets(&composite, 5, Pad::Merge);
-        assert!(on(&merge, 79, 21) && on(&merge, 80, 21));
-        let fade = |frame| merge.fades[&(frame, 21)];
-        assert!(fade(75) > fade(77) && fade(77) > fade(79), "fading towards the change from the left");
-        assert!(fade(80) < fade(82) && fade(82) < fade(84), "and back from the right");
-        assert!(!merge.fades.contains_key(&(74, 21)) && !merge.fades.contains_key(&(85, 21)));
+        let merged = compose(&t, &prompts, &spans, 5, Pad::Merge);
+        let merge = t.targets(&merged, 5, Pad::Merge);
         assert_eq!(merge.targets.len(), none.targets.len() + 2 * 10 * 2, "two changes, ten pad frames, two joints");
+        // The right wrist's offset goes from the walk's 21 - 9 to the wave's 2 * (21 - 9) across the pad.
+        let x = |frame: usize| merged.frames[frame][21][0] - merged.frames[frame][9][0];
+        assert_eq!(x(74), 12.0);
+        assert!(x(75) > 12.0 && x(75) < x(79) && x(79) < x(80) && x(84) < 24.0, "{} {} {} {}", x(75), x(79), x(80), x(84));
+        assert_eq!(x(85), 24.0);
+        assert!((x(79) + x(80) - 36.0).abs() < 1e-9, "symmetric about the change");
     }
 }

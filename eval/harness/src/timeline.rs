@@ -17,8 +17,8 @@ use std::collections::BTreeMap;
 use maskcontrol_control::OptimizationConfig;
 use maskcontrol_data::bandai::parse_bandai_name;
 use maskcontrol_data::humanml3d::{Dataset, Split, FPS};
-use maskcontrol_metrics::realism::{max_joint_speed, quantile, Realism};
 use maskcontrol_metrics::physical::{Expectation, Measures, Side, Thresholds};
+use maskcontrol_metrics::realism::{max_joint_speed, quantile, Realism};
 use maskcontrol_metrics::text_motion::{fid, r_precision};
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::{features_in_place, Features, Joints, Pose, NUM_JOINTS};
@@ -132,9 +132,9 @@ pub fn make_benchmark(dataset: &Dataset, split: Split, n: usize, seed: u64, sour
             let len = rng.random_range(60..=frames.min(160));
             let start = rng.random_range(0..=at - len);
             let names: Vec<String> = parts.iter().map(|p| p.name().to_string()).collect();
-            let clash = tracks.iter().any(|t: &BenchTrack| {
-                t.start < start + len && start < t.end && t.body_parts.iter().any(|b| names.contains(b))
-            });
+            let clash = tracks
+                .iter()
+                .any(|t: &BenchTrack| t.start < start + len && start < t.end && t.body_parts.iter().any(|b| names.contains(b)));
             if !clash {
                 tracks.push(BenchTrack { text, body_parts: names, start, end: start + len, clip });
             }
@@ -294,7 +294,8 @@ pub fn run(
         gt_crops.push(crop_features(&joints, 0, n)?);
     }
     let truth = evaluator.motions(&gt_crops);
-    let mut rows = vec![row("ground truth (each track's clip)", evaluator, &texts, &truth, &gt_crops, gt_transitions, &gt_realism, &gt_speeds, 0.0)];
+    let mut rows =
+        vec![row("ground truth (each track's clip)", evaluator, &texts, &truth, &gt_crops, gt_transitions, &gt_realism, &gt_speeds, 0.0)];
     let measure = |name: &str, motions: &[Joints], seconds: f64| -> Result<Row> {
         let mut crops = Vec::new();
         let (mut transitions, mut realism, mut speeds) = (Vec::new(), Vec::new(), Vec::new());
@@ -308,8 +309,11 @@ pub fn run(
         }
         Ok(row(name, evaluator, &texts, &truth, &crops, transitions, &realism, &speeds, seconds))
     };
-    let requests: Vec<TimelineRequest> =
-        bench.iter().enumerate().map(|(k, t)| TimelineRequest { timeline: t.timeline(), control: None, seed: seed + 1000 * k as u64 }).collect();
+    let requests: Vec<TimelineRequest> = bench
+        .iter()
+        .enumerate()
+        .map(|(k, t)| TimelineRequest { timeline: t.timeline(), control: None, seed: seed + 1000 * k as u64 })
+        .collect();
     let mut stitched = None;
     for (label, mode) in [("ours, no control pad", Pad::None), ("ours, merge control pad", Pad::Merge)] {
         let clock = std::time::Instant::now();
@@ -334,14 +338,7 @@ pub fn run(
     let out = generator.generate_long(&joined, config, true, optimization, &mut *progress)?;
     let seconds = clock.elapsed().as_secs_f64() / bench.len() as f64;
     rows.push(measure("one text joining the prompts", &out.into_iter().map(|m| m.joints).collect::<Vec<_>>(), seconds)?);
-    Ok(Report {
-        benchmark: name.into(),
-        timelines: bench.len(),
-        pad_frames,
-        preset: optimization.preset.name(),
-        seed,
-        rows,
-    })
+    Ok(Report { benchmark: name.into(), timelines: bench.len(), pad_frames, preset: optimization.preset.name(), seed, rows })
 }
 
 /// The report's Markdown table.
@@ -372,7 +369,13 @@ pub fn markdown(report: &Report) -> String {
 /// walk, or waving or raising the hand of a named side.
 pub fn expectation_of_text(text: &str) -> Option<Expectation> {
     let t = text.to_lowercase();
-    let side = if t.contains("right") { Some(Side::Right) } else if t.contains("left") { Some(Side::Left) } else { None };
+    let side = if t.contains("right") {
+        Some(Side::Right)
+    } else if t.contains("left") {
+        Some(Side::Left)
+    } else {
+        None
+    };
     if t.contains("wave") || t.contains("waving") {
         side.map(Expectation::Wave)
     } else if t.contains("raise") || t.contains("lift") {
