@@ -79,7 +79,10 @@ pub fn run(a: EditArgs, backend: Option<Backend>) -> Result<()> {
     let seams: Vec<(usize, f64)> = keep.seams(motion.len()).into_iter().map(|t| (t, speeds[t - 1])).collect();
     write_features(&a.out.join("features.npy"), &edited.features)?;
     write_joints(&a.out.join("joints.npy"), &edited.joints)?;
-    viewer::write(&a.out.join("motion.html"), &edited.joints, a.text.trim(), FPS, &[])?;
+    // The kept spans as bars, the seams where they meet the regenerated frames.
+    let bands: Vec<viewer::Band> = keep.frames.iter().map(|r| viewer::Band { label: "kept".into(), start: r.start, end: r.end }).collect();
+    let seam_frames: Vec<usize> = seams.iter().map(|(t, _)| *t).collect();
+    viewer::write_with(&a.out.join("motion.html"), &edited.joints, a.text.trim(), FPS, &[], &bands, &seam_frames)?;
     let report = serde_json::json!({
         "text": a.text.trim(), "motion": origin, "keep_frames": a.keep, "keep_joints": a.keep_joints,
         "kept_worst_error_m": kept, "kept_worst_error_before_restore_m": optimised,

@@ -152,9 +152,28 @@ pub enum Eval {
         /// HumanML3D-layout dataset with Bandai-Namco clip names (the pass marks).
         #[arg(long)]
         data: PathBuf,
+        /// The pad frames the motion was generated with (where its prompts' own motions start).
+        #[arg(long, default_value_t = maskcontrol_pipeline::timeline::PAD_FRAMES)]
+        pad_frames: usize,
         /// Write the check as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
+    },
+    /// `edit` on a split's real clips, each under another clip's caption: the middle third
+    /// regenerated, and the arms regenerated over kept legs, spine and head; how far the kept
+    /// joints were before they were put back, the seams' speed against the train clips' 99.9th
+    /// percentile, foot skating and bones.
+    EditCheck {
+        #[command(flatten)]
+        io: EvalIo,
+        #[arg(long, value_enum, default_value_t = Split::Test)]
+        split: Split,
+        #[arg(long, default_value_t = 50)]
+        clips: usize,
+        #[command(flatten)]
+        sampler: SamplerArgs,
+        #[command(flatten)]
+        optimization: OptimizationArgs,
     },
     /// Control error against real motions' joints (the clips' own ground truth as targets): the
     /// model's control (its Logits Regularizer and Logits Optimization as --preset says) and the
@@ -204,7 +223,10 @@ pub fn run(cmd: Eval, backend: Option<Backend>) -> Result<()> {
     match cmd {
         Eval::TextChecks { io, split, seeds, sampler } => text_checks(io, split, seeds, sampler.config()?, backend),
         Eval::Control { io, args } => control(io, &args, backend),
-        Eval::TimelineCheck { motion, data, json } => timeline_check(&motion, &data, json.as_deref()),
+        Eval::EditCheck { io, split, clips, sampler, optimization } => {
+            edit_check(io, split, clips, sampler.config()?, optimization.config()?, backend)
+        }
+        Eval::TimelineCheck { motion, data, pad_frames, json } => timeline_check(&motion, &data, pad_frames, json.as_deref()),
         Eval::Timeline { io, benchmark, write_benchmark, timelines, split, limit, pad_frames, seed, markdown, sampler, optimization } => {
             let t = TimelineEval { benchmark, write_benchmark, timelines, split, limit, pad_frames, seed, markdown };
             timeline(io, t, sampler.config()?, optimization.config()?, backend)
@@ -549,18 +571,24 @@ fn timeline(
     Ok(())
 }
 
-fn timeline_check(motion: &std::path::Path, data: &std::path::Path, json: Option<&std::path::Path>) -> Result<()> {
+fn timeline_check(motion: &std::path::Path, data: &std::path::Path, pad_frames: usize, json: Option<&std::path::Path>) -> Result<()> {
     let joints = maskcontrol_data::humanml3d::read_joints(&motion.join("joints.npy"))?;
     let timeline = maskcontrol_pipeline::timeline::Timeline::read(&motion.join("timeline.json"))?;
     let dataset = Dataset::open(data)?;
-    let check = maskcontrol_harness::timeline::check_motion(&dataset, &joints, &timeline, 196)?;
+    let alone: Vec<_> = (0..timeline.tracks.len())
+        .map(|k| motion.join(format!("prompt-{k}.npy")))
+        .take_while(|p| p.is_file())
+        .map(|p| maskcontrol_data::humanml3d::read_joints(&p))
+        .collect::<std::result::Result<_, _>>()?;
+    let check = maskcontrol_harness::timeline::check_motion(&dataset, &joints, &timeline, &alone, pad_frames, 196)?;
+    let verdict = |p: Option<bool>| match p {
+        Some(true) => "pass",
+        Some(false) => "FAIL",
+        None => "no check",
+    };
     for t in &check.tracks {
-        let verdict = match t.pass {
-            Some(true) => "pass",
-            Some(false) => "FAIL",
-            None => "no check",
-        };
-        println!("{:>5}..{:<5} {:<8} {}  ({:?})", t.start, t.end, verdict, t.text, t.measures);
+        let alone = t.alone.as_ref().map_or(String::new(), |(_, p)| format!(" (the prompt's own motion: {})", verdict(*p)));
+        println!("{:>5}..{:<5} {:<8} {}{alone}  {:?}", t.start, t.end, verdict(t.pass), t.text, t.measures);
     }
     println!(
         "{} frames: fastest joint {:.2} m/s, {} frame steps above the train clips' 99.9th percentile {:.2} m/s; foot skating {:.3}, worst bone range {:.2} cm",
@@ -573,6 +601,45 @@ fn timeline_check(motion: &std::path::Path, data: &std::path::Path, json: Option
     );
     if let Some(path) = json {
         maskcontrol_data::fsutil::write_text_atomic(path, &serde_json::to_string_pretty(&check)?)?;
+    }
+    Ok(())
+}
+
+fn edit_check(
+    io: EvalIo,
+    split: Split,
+    clips: usize,
+    config: GenerationConfig,
+    optimization: OptimizationConfig,
+    backend: Option<Backend>,
+) -> Result<()> {
+    let (_, dataset, generator) = load(&io, backend)?;
+    let bar =
+        super::progress_bar(2 * clips.div_ceil(32) as u64 * 2 * optimization.planned_iterations(config.steps), "optimisation iterations");
+    let report =
+        maskcontrol_harness::timeline::edit_check(&generator, &dataset, split, clips, &config, &optimization, &mut |n| bar.inc(n))?;
+    bar.finish_and_clear();
+    println!("train clips' 99.9th percentile of the fastest joint's frame step: {:.2} m/s", report.data_speed_p999_m_per_s);
+    println!("| Edit | clips | kept, optimised (median / worst, mm) | kept, returned (worst, mm) | seams above p99.9 | seam speed worst (m/s) | foot skating | worst bone range (cm) | s / clip |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for r in &report.rows {
+        println!(
+            "| {} | {} | {:.1} / {:.1} | {:.3} | {} of {} | {:.2} | {:.3} | {:.2} | {:.1} |",
+            r.name,
+            r.clips,
+            r.optimised_kept_median_m * 1000.0,
+            r.optimised_kept_worst_m * 1000.0,
+            r.kept_worst_m * 1000.0,
+            r.seams_above,
+            r.seams,
+            r.seam_speed_worst_m_per_s,
+            r.foot_skating_ratio,
+            r.bone_range_worst_m * 100.0,
+            r.seconds_per_clip
+        );
+    }
+    if let Some(path) = &io.json {
+        maskcontrol_data::fsutil::write_text_atomic(path, &serde_json::to_string_pretty(&report)?)?;
     }
     Ok(())
 }

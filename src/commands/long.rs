@@ -47,6 +47,7 @@ pub fn run(a: &GenerateArgs, control: Option<ControlInput>, length: usize, backe
     let windows = maskcontrol_pipeline::long::plan_windows(length, &[], &generator.lengths(), OVERLAP).len() as u64;
     let per_window = optimization.planned_iterations(config.steps);
     let seeds: Vec<u64> = (0..a.repeats as u64).map(|r| a.seed + r).collect();
+    let mut own: Vec<Vec<maskcontrol_motion::Joints>> = vec![];
     let (motions, stitched): (Vec<LongMotion>, Vec<Option<maskcontrol_motion::Joints>>) = match &timeline {
         Some(t) => {
             let requests: Vec<TimelineRequest> =
@@ -56,6 +57,7 @@ pub fn run(a: &GenerateArgs, control: Option<ControlInput>, length: usize, backe
             let out = generator
                 .generate_timelines(&requests, a.pad_frames, mode, &config, !a.no_regularizer, &optimization, &mut |n| bar.inc(n))?;
             bar.finish_and_clear();
+            own = out.iter().map(|m| m.prompts.iter().map(maskcontrol_motion::recover_from_ric).collect()).collect();
             out.into_iter().map(|m| (m.motion, Some(m.stitched))).unzip()
         }
         None => {
@@ -85,11 +87,31 @@ pub fn run(a: &GenerateArgs, control: Option<ControlInput>, length: usize, backe
             // Step 2's motion, the naive stitching the final pass was steered towards.
             write_joints(&dir.join("stitched.npy"), s)?;
         }
+        // Step 1's motion of each prompt alone, over its span and the pads around it.
+        for (k, j) in own.get(i).into_iter().flatten().enumerate() {
+            write_joints(&dir.join(format!("prompt-{k}.npy")), j)?;
+        }
         if a.bvh {
             super::export::write_bvh_file(&m.joints, &dir.join("motion.bvh"))?;
         }
         let report = control.as_ref().map(|_| &m.report);
-        viewer::write(&dir.join("motion.html"), &m.joints, &title, FPS, &markers(control.as_ref(), report))?;
+        // The tracks (or the prompts' spans) as bars, the windows' joins as seams.
+        let bands: Vec<viewer::Band> = match &timeline {
+            Some(t) => t
+                .tracks
+                .iter()
+                .map(|x| viewer::Band {
+                    label: format!("{} ({})", x.text, x.parts.iter().map(|p| p.name()).collect::<Vec<_>>().join(", ")),
+                    start: x.start,
+                    end: x.end,
+                })
+                .collect(),
+            None => {
+                equal_segments(&texts, length).into_iter().map(|s| viewer::Band { label: s.text, start: s.start, end: s.end }).collect()
+            }
+        };
+        let seams: Vec<usize> = m.windows.iter().skip(1).map(|w| w.start).collect();
+        viewer::write_with(&dir.join("motion.html"), &m.joints, &title, FPS, &markers(control.as_ref(), report), &bands, &seams)?;
         if a.png {
             maskcontrol_data::picture::write_png(&dir.join("motion.png"), &m.joints, &markers(control.as_ref(), report))?;
         }

@@ -1,5 +1,6 @@
 //! A self-contained HTML page (no network needed) that plays a skeleton motion in 3D, with
-//! play/pause, a frame slider, speed, orbit and zoom.
+//! play/pause, a frame slider, speed, orbit and zoom; for a timeline its tracks as bars under
+//! the playback, with the seams (where windows or kept spans meet) marked.
 
 use std::path::Path;
 
@@ -21,11 +22,24 @@ pub struct Marker {
     pub radius: Option<f64>,
 }
 
+/// A span of frames drawn as a bar under the playback (a timeline's track).
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct Band {
+    pub label: String,
+    pub start: usize,
+    pub end: usize,
+}
+
 fn round(x: f64) -> f64 {
     (x * 1e4).round() / 1e4
 }
 
 pub fn render(joints: &Joints, title: &str, fps: f64, markers: &[Marker]) -> String {
+    render_with(joints, title, fps, markers, &[], &[])
+}
+
+/// [`render`] with bars under the playback and seams marked at frames.
+pub fn render_with(joints: &Joints, title: &str, fps: f64, markers: &[Marker], bands: &[Band], seams: &[usize]) -> String {
     let frames: Vec<Vec<[f64; 3]>> = joints.frames.iter().map(|p| p.iter().map(|v| v.map(round)).collect()).collect();
     let targets: Vec<serde_json::Value> = markers
         .iter()
@@ -33,7 +47,9 @@ pub fn render(joints: &Joints, title: &str, fps: f64, markers: &[Marker]) -> Str
             serde_json::json!({ "frame": m.frame, "always": m.frame.is_none(), "position": m.position.map(round), "error": m.error_m, "radius": m.radius })
         })
         .collect();
-    let data = serde_json::json!({ "title": title, "fps": fps, "joints": frames, "targets": targets });
+    let bands: Vec<serde_json::Value> =
+        bands.iter().map(|b| serde_json::json!({ "label": b.label, "start": b.start, "end": b.end })).collect();
+    let data = serde_json::json!({ "title": title, "fps": fps, "joints": frames, "targets": targets, "bands": bands, "seams": seams });
     // `</` would end the script element early.
     let json = data.to_string().replace("</", "<\\/");
     TEMPLATE.replace("__TITLE__", &html_escape(title)).replace("__DATA__", &json)
@@ -41,6 +57,11 @@ pub fn render(joints: &Joints, title: &str, fps: f64, markers: &[Marker]) -> Str
 
 pub fn write(path: &Path, joints: &Joints, title: &str, fps: f64, markers: &[Marker]) -> Result<()> {
     write_text_atomic(path, &render(joints, title, fps, markers))
+}
+
+/// [`write`] with bars under the playback and seams marked.
+pub fn write_with(path: &Path, joints: &Joints, title: &str, fps: f64, markers: &[Marker], bands: &[Band], seams: &[usize]) -> Result<()> {
+    write_text_atomic(path, &render_with(joints, title, fps, markers, bands, seams))
 }
 
 fn html_escape(s: &str) -> String {

@@ -633,6 +633,22 @@ mod tests {
         assert_eq!(a[&BodyPart::Head][0].track, 1);
     }
 
+    /// The README and docs/timelines.md run these.
+    #[test]
+    fn every_example_timeline_reads() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/timeline");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "json") {
+                let t = Timeline::read(&path).unwrap_or_else(|e| panic!("{e}"));
+                assert!(t.tracks.len() >= 2, "{}", path.display());
+                n += 1;
+            }
+        }
+        assert!(n >= 3, "the examples: {n}");
+    }
+
     #[test]
     fn seconds_are_twenty_frames() {
         let t =
