@@ -13,7 +13,8 @@ use std::ops::Range;
 
 use maskcontrol_control::{OptimizationConfig, Sphere};
 use maskcontrol_mmm::generate::GenerationConfig;
-use maskcontrol_motion::{features_in_place, Features, Joints, Pose};
+use maskcontrol_motion::skeleton::PARENTS;
+use maskcontrol_motion::{features_in_place, Features, Joints, Pose, NUM_JOINTS};
 
 use crate::control_file::{ControlInput, Target};
 use crate::lengths::LengthRule;
@@ -227,7 +228,13 @@ impl Generator {
             let out = self.generate_controlled(&batch, &controls, config, regularize, optimization, &mut *progress)?;
             for ((&k, placement), m) in active.iter().zip(&placements).zip(out) {
                 let window = plans[k][w].clone();
-                let placed: Vec<Pose> = m.joints.frames.iter().map(|pose| pose.map(|p| placement.apply(p))).collect();
+                let mut placed: Vec<Pose> = m.joints.frames.iter().map(|pose| pose.map(|p| placement.apply(p))).collect();
+                // Each window's body stage makes it rigid at its own bone lengths; the whole
+                // motion keeps the first window's.
+                if w > 0 {
+                    let lengths = bone_lengths(&motions[k][..plans[k][0].len().min(motions[k].len())]);
+                    placed.iter_mut().for_each(|pose| *pose = with_bone_lengths(pose, &lengths));
+                }
                 stitch(&mut motions[k], window.start, &placed);
                 reports[k].push(m.report);
             }
@@ -242,6 +249,37 @@ impl Generator {
         }
         Ok(out)
     }
+}
+
+/// Each bone's median length over `frames` (0 for the root).
+pub fn bone_lengths(frames: &[Pose]) -> [f64; NUM_JOINTS] {
+    std::array::from_fn(|j| match j {
+        0 => 0.0,
+        _ => {
+            let parent = PARENTS[j] as usize;
+            let mut v: Vec<f64> = frames.iter().map(|p| distance(p[j], p[parent])).collect();
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(0.0)
+        }
+    })
+}
+
+/// `pose` with every bone at `lengths`, its directions kept (parents before children, from the
+/// root, which stays).
+pub fn with_bone_lengths(pose: &Pose, lengths: &[f64; NUM_JOINTS]) -> Pose {
+    let mut out = *pose;
+    for j in 1..NUM_JOINTS {
+        let parent = PARENTS[j] as usize;
+        let d: [f64; 3] = std::array::from_fn(|i| pose[j][i] - pose[parent][i]);
+        let n = distance(pose[j], pose[parent]);
+        let scale = if n > 1e-9 { lengths[j] / n } else { 1.0 };
+        out[j] = std::array::from_fn(|i| out[parent][i] + d[i] * scale);
+    }
+    out
+}
+
+fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt()
 }
 
 /// Append `window` (placed in the world) to `motion` at frame `start`: over the frames both
@@ -305,7 +343,6 @@ pub fn equal_segments(texts: &[String], frames: usize) -> Vec<Segment> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use maskcontrol_motion::NUM_JOINTS;
 
     #[test]
     fn windows_cover_any_length_with_the_overlap() {
@@ -363,6 +400,25 @@ mod tests {
         assert!((back[0] - 0.3).abs() < 1e-12 && (back[2] + 0.7).abs() < 1e-12);
         let local = p.invert(pose[0]);
         assert!(local[0].abs() < 1e-12 && local[2].abs() < 1e-12, "the pelvis is at the placed origin");
+    }
+
+    #[test]
+    fn bones_take_the_given_lengths_and_keep_their_directions() {
+        let mut pose = [[0.0; 3]; NUM_JOINTS];
+        for j in 1..NUM_JOINTS {
+            let parent = PARENTS[j] as usize;
+            pose[j] = [pose[parent][0] + 0.1 * j as f64, pose[parent][1] - 0.05, pose[parent][2]];
+        }
+        let lengths: [f64; NUM_JOINTS] = std::array::from_fn(|j| if j == 0 { 0.0 } else { 0.2 });
+        let out = with_bone_lengths(&pose, &lengths);
+        assert_eq!(out[0], pose[0]);
+        for j in 1..NUM_JOINTS {
+            let parent = PARENTS[j] as usize;
+            assert!((distance(out[j], out[parent]) - 0.2).abs() < 1e-12);
+            let (a, b) = (std::array::from_fn::<f64, 3, _>(|i| out[j][i] - out[parent][i]), std::array::from_fn::<f64, 3, _>(|i| pose[j][i] - pose[parent][i]));
+            assert!((a[0] * b[1] - a[1] * b[0]).abs() < 1e-12, "the same direction");
+        }
+        assert_eq!(bone_lengths(&[out, out])[5], 0.2);
     }
 
     #[test]
