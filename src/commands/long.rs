@@ -50,12 +50,13 @@ pub fn run(a: &GenerateArgs, control: Option<ControlInput>, length: usize, backe
     let mut own: Vec<Vec<maskcontrol_motion::Joints>> = vec![];
     let (motions, stitched): (Vec<LongMotion>, Vec<Option<maskcontrol_motion::Joints>>) = match &timeline {
         Some(t) => {
-            let requests: Vec<TimelineRequest> =
-                seeds.iter().map(|s| TimelineRequest { timeline: t.clone(), control: control.clone(), seed: *s }).collect();
             let mode = if a.pad == PadArg::Merge { Pad::Merge } else { Pad::None };
+            let requests: Vec<TimelineRequest> = seeds
+                .iter()
+                .map(|s| TimelineRequest { timeline: t.clone(), control: control.clone(), seed: *s, pad: a.pad_frames, mode })
+                .collect();
             let bar = super::progress_bar(windows * per_window * 2, "optimisation iterations");
-            let out = generator
-                .generate_timelines(&requests, a.pad_frames, mode, &config, !a.no_regularizer, &optimization, &mut |n| bar.inc(n))?;
+            let out = generator.generate_timelines(&requests, &config, !a.no_regularizer, &optimization, &mut |n| bar.inc(n))?;
             bar.finish_and_clear();
             own = out.iter().map(|m| m.prompts.iter().map(maskcontrol_motion::recover_from_ric).collect()).collect();
             out.into_iter().map(|m| (m.motion, Some(m.stitched))).unzip()

@@ -116,13 +116,12 @@ pub fn restore(original: &Joints, edited: &mut Joints, keep: &Keep) {
             }
         }
     }
-    for t in 0..frames {
-        for j in 0..NUM_JOINTS {
-            if keep.keeps(t, j) {
-                edited.frames[t][j] = original.frames[t][j];
-            } else {
-                edited.frames[t][j] = std::array::from_fn(|i| edited.frames[t][j][i] + shift[t][j][i]);
-            }
+    for (t, (pose, row)) in edited.frames.iter_mut().zip(&shift).enumerate() {
+        for (j, (p, s)) in pose.iter_mut().zip(row).enumerate() {
+            *p = match keep.keeps(t, j) {
+                true => original.frames[t][j],
+                false => std::array::from_fn(|i| p[i] + s[i]),
+            };
         }
     }
 }
@@ -141,6 +140,8 @@ pub fn kept_error(original: &Joints, edited: &Joints, keep: &Keep) -> f64 {
 
 #[cfg(test)]
 mod tests {
+    // One kept span is a list of one range, not the range's frames.
+    #![allow(clippy::single_range_in_vec_init)]
     use super::*;
 
     #[test]

@@ -415,7 +415,10 @@ mod tests {
         for j in 1..NUM_JOINTS {
             let parent = PARENTS[j] as usize;
             assert!((distance(out[j], out[parent]) - 0.2).abs() < 1e-12);
-            let (a, b) = (std::array::from_fn::<f64, 3, _>(|i| out[j][i] - out[parent][i]), std::array::from_fn::<f64, 3, _>(|i| pose[j][i] - pose[parent][i]));
+            let (a, b) = (
+                std::array::from_fn::<f64, 3, _>(|i| out[j][i] - out[parent][i]),
+                std::array::from_fn::<f64, 3, _>(|i| pose[j][i] - pose[parent][i]),
+            );
             assert!((a[0] * b[1] - a[1] * b[0]).abs() < 1e-12, "the same direction");
         }
         assert_eq!(bone_lengths(&[out, out])[5], 0.2);

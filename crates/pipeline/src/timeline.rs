@@ -204,7 +204,7 @@ impl Timeline {
         };
         let frame = |v: f64, what: &str| -> Result<usize> {
             let f = v * scale;
-            if !(f.is_finite() && f >= 0.0 && f <= 1e6) {
+            if !(f.is_finite() && (0.0..=1e6).contains(&f)) {
                 return Err(problem(origin, format!("{what} {v} is not a time within the motion")));
             }
             if scale == 1.0 && f.fract() != 0.0 {
@@ -456,6 +456,9 @@ pub struct TimelineRequest {
     pub timeline: Timeline,
     pub control: Option<ControlInput>,
     pub seed: u64,
+    /// Frames on either side of a change of prompt, and what happens there.
+    pub pad: usize,
+    pub mode: Pad,
 }
 
 /// What a timeline gave: the motion (step 3), the stitched motion of step 2 it was steered
@@ -491,19 +494,17 @@ pub const PAD_FRAMES: usize = 10;
 
 impl crate::Generator {
     /// Each timeline's three steps (module documentation); all requests' prompts run as one
-    /// batch, then their final passes. `pad` frames on either side of a change of prompt.
+    /// batch, then their final passes.
     pub fn generate_timelines(
         &self,
         requests: &[TimelineRequest],
-        pad: usize,
-        mode: Pad,
         config: &GenerationConfig,
         regularize: bool,
         optimization: &OptimizationConfig,
         progress: &mut dyn FnMut(u64),
     ) -> Result<Vec<TimelineMotion>> {
         let lengths = self.lengths();
-        let spans: Vec<Vec<Range<usize>>> = requests.iter().map(|r| r.timeline.prompt_spans(pad)).collect();
+        let spans: Vec<Vec<Range<usize>>> = requests.iter().map(|r| r.timeline.prompt_spans(r.pad)).collect();
         // Step 1: every prompt alone, those of one canvas in one batch, longer ones in windows.
         let (mut short, mut long) = (Vec::new(), Vec::new());
         for (k, r) in requests.iter().enumerate() {
@@ -546,8 +547,8 @@ impl crate::Generator {
         let mut stitched = Vec::with_capacity(requests.len());
         for (k, r) in requests.iter().enumerate() {
             let own: Vec<Features> = (0..r.timeline.tracks.len()).map(|i| prompts[&(k, i)].clone()).collect();
-            let composite = compose(&r.timeline, &own, &spans[k], pad, mode);
-            let control = r.timeline.targets(&composite, pad, mode);
+            let composite = compose(&r.timeline, &own, &spans[k], r.pad, r.mode);
+            let control = r.timeline.targets(&composite, r.pad, r.mode);
             let control = match &r.control {
                 Some(file) => with_control(control, file),
                 None => control,

@@ -234,32 +234,31 @@ pub struct Report {
     pub rows: Vec<Row>,
 }
 
-/// The figures of one row: `motions[k]` the whole motion of timeline `k` (the ground truth
-/// passes its crops directly).
-fn row(
-    name: &str,
-    evaluator: &Evaluator,
-    texts: &[Vec<f64>],
-    truth: &[Vec<f64>],
-    crops: &[Features],
+/// What one row measured before the evaluator sees it: each crop's features, the transition
+/// distances, each motion's realism and every frame step's fastest joint.
+#[derive(Default)]
+struct Measured {
+    crops: Vec<Features>,
     transitions: Vec<f64>,
-    realism: &[Realism],
-    speeds: &[f64],
-    seconds: f64,
-) -> Row {
-    let motion = evaluator.motions(crops);
+    realism: Vec<Realism>,
+    speeds: Vec<f64>,
+}
+
+/// The figures of one row, its crops against `texts` (and `truth` for FID).
+fn row(name: &str, evaluator: &Evaluator, texts: &[Vec<f64>], truth: &[Vec<f64>], m: &Measured, seconds: f64) -> Row {
+    let motion = evaluator.motions(&m.crops);
     let r = r_precision(texts, &motion);
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     Row {
         name: name.into(),
-        crops: crops.len(),
+        crops: m.crops.len(),
         r_precision_top1: r.map(|r| r[0]),
         r_precision_top3: r.map(|r| r[2]),
         fid: if truth.len() >= 2 { fid(truth, &motion).max(0.0) } else { 0.0 },
-        transition_distance_m: mean(&transitions),
-        foot_skating_ratio: mean(&realism.iter().map(|r| r.foot_skating_ratio).collect::<Vec<_>>()),
-        bone_range_worst_m: mean(&realism.iter().map(|r| r.bone_range_worst_m).collect::<Vec<_>>()),
-        speed_p999_m_per_s: quantile(speeds, 0.999).unwrap_or(0.0),
+        transition_distance_m: mean(&m.transitions),
+        foot_skating_ratio: mean(&m.realism.iter().map(|r| r.foot_skating_ratio).collect::<Vec<_>>()),
+        bone_range_worst_m: mean(&m.realism.iter().map(|r| r.bone_range_worst_m).collect::<Vec<_>>()),
+        speed_p999_m_per_s: quantile(&m.speeds, 0.999).unwrap_or(0.0),
         seconds,
     }
 }
@@ -283,41 +282,39 @@ pub fn run(
     let crop_texts: Vec<&str> = bench.iter().flat_map(|t| t.tracks.iter().map(|x| x.text.as_str())).collect();
     let texts = evaluator.texts(generator.embed(&crop_texts)?);
     // The ground truth: each track's own clip, cut to the track's length.
-    let (mut gt_crops, mut gt_transitions, mut gt_realism, mut gt_speeds) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut gt = Measured::default();
     for t in bench.iter().flat_map(|t| &t.tracks) {
         let mut joints = dataset.joints(&t.clip)?;
         joints.frames.truncate(t.end - t.start);
         let n = joints.len();
-        gt_transitions.extend(transition_distance(&joints, &[n / 4, n / 2, 3 * n / 4]));
-        gt_realism.push(Realism::of(&joints, FPS));
-        gt_speeds.extend(max_joint_speed(&joints, FPS));
-        gt_crops.push(crop_features(&joints, 0, n)?);
+        gt.transitions.extend(transition_distance(&joints, &[n / 4, n / 2, 3 * n / 4]));
+        gt.realism.push(Realism::of(&joints, FPS));
+        gt.speeds.extend(max_joint_speed(&joints, FPS));
+        gt.crops.push(crop_features(&joints, 0, n)?);
     }
-    let truth = evaluator.motions(&gt_crops);
-    let mut rows =
-        vec![row("ground truth (each track's clip)", evaluator, &texts, &truth, &gt_crops, gt_transitions, &gt_realism, &gt_speeds, 0.0)];
+    let truth = evaluator.motions(&gt.crops);
+    let mut rows = vec![row("ground truth (each track's clip)", evaluator, &texts, &truth, &gt, 0.0)];
     let measure = |name: &str, motions: &[Joints], seconds: f64| -> Result<Row> {
-        let mut crops = Vec::new();
-        let (mut transitions, mut realism, mut speeds) = (Vec::new(), Vec::new(), Vec::new());
+        let mut m = Measured::default();
         for (t, joints) in bench.iter().zip(motions) {
             for track in &t.tracks {
-                crops.push(crop_features(joints, track.start, track.end)?);
+                m.crops.push(crop_features(joints, track.start, track.end)?);
             }
-            transitions.extend(transition_distance(joints, &t.boundaries()));
-            realism.push(Realism::of(joints, FPS));
-            speeds.extend(max_joint_speed(joints, FPS));
+            m.transitions.extend(transition_distance(joints, &t.boundaries()));
+            m.realism.push(Realism::of(joints, FPS));
+            m.speeds.extend(max_joint_speed(joints, FPS));
         }
-        Ok(row(name, evaluator, &texts, &truth, &crops, transitions, &realism, &speeds, seconds))
+        Ok(row(name, evaluator, &texts, &truth, &m, seconds))
     };
-    let requests: Vec<TimelineRequest> = bench
-        .iter()
-        .enumerate()
-        .map(|(k, t)| TimelineRequest { timeline: t.timeline(), control: None, seed: seed + 1000 * k as u64 })
-        .collect();
     let mut stitched = None;
     for (label, mode) in [("ours, no control pad", Pad::None), ("ours, merge control pad", Pad::Merge)] {
+        let requests: Vec<TimelineRequest> = bench
+            .iter()
+            .enumerate()
+            .map(|(k, t)| TimelineRequest { timeline: t.timeline(), control: None, seed: seed + 1000 * k as u64, pad: pad_frames, mode })
+            .collect();
         let clock = std::time::Instant::now();
-        let out = generator.generate_timelines(&requests, pad_frames, mode, config, true, optimization, &mut *progress)?;
+        let out = generator.generate_timelines(&requests, config, true, optimization, &mut *progress)?;
         let seconds = clock.elapsed().as_secs_f64() / bench.len() as f64;
         let motions: Vec<Joints> = out.iter().map(|m| m.motion.joints.clone()).collect();
         rows.push(measure(label, &motions, seconds)?);
@@ -577,7 +574,8 @@ pub fn edit_check(
     }
     let captions: Vec<String> =
         cases.iter().map(|(id, _)| Ok(dataset.captions(id)?.first().map(|c| c.text.clone()).unwrap_or_default())).collect::<Result<_>>()?;
-    let kinds: [(&str, fn(usize) -> Keep); 2] = [
+    type KeepOf = fn(usize) -> Keep;
+    let kinds: [(&str, KeepOf); 2] = [
         ("temporal: the middle third regenerated", |n| Keep { frames: vec![0..n / 3, 2 * n / 3..n], parts: vec![] }),
         ("body parts: the arms regenerated over kept legs, spine and head", |_| Keep {
             frames: vec![],
