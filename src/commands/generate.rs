@@ -119,7 +119,8 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
     let control = a.control.as_deref().map(ControlInput::read).transpose()?;
     let control_text = control.as_ref().and_then(|c| c.text.clone());
     let length = a.length.or(control.as_ref().and_then(|c| c.length)).unwrap_or(120);
-    if a.timeline.is_some() || a.text.len() > 1 || length > 196 {
+    // A prompts file's lines carry their own lengths, each within a canvas.
+    if a.timeline.is_some() || a.text.len() > 1 || (length > 196 && a.prompts.is_none()) {
         return super::long::run(&a, control, length, backend);
     }
     let prompts = match (a.text.first().cloned().or(control_text), &a.prompts) {

@@ -12,6 +12,7 @@
 //! - [`text_motion`]: FID, R-precision, matching score and diversity with the folder's
 //!   evaluator, and its check on the ground truth beside two negative controls;
 //! - [`text_checks`]: physical checks that generated motion follows its text;
+//! - [`edit`]: `edit` on real clips beside a naive paste;
 //! - [`timeline`]: an STMC-style benchmark of body-part timelines, ours beside the joined
 //!   text and the naive stitching;
 //! - [`table`]: `eval control`'s whole evaluation (every protocol over repeats), the rows of
@@ -21,6 +22,7 @@
 
 pub mod bench;
 pub mod control;
+pub mod edit;
 pub mod figures;
 pub mod table;
 pub mod text_checks;
