@@ -38,8 +38,8 @@ pub struct GenerateArgs {
     #[arg(long, conflicts_with_all = ["prompts", "text"])]
     pub(crate) timeline: Option<PathBuf>,
     /// With --timeline: the frames around a change of prompt on a body part are left
-    /// uncontrolled (none, the paper's "No Control Pad") or keep the neighbours' targets with
-    /// weights fading towards the change (merge, "Merge Control Pad").
+    /// uncontrolled (none, the paper's "No Control Pad") or keep targets on a cross-fade of the
+    /// two neighbouring prompts' motions (merge, "Merge Control Pad").
     #[arg(long, value_enum, default_value_t = PadArg::None, requires = "timeline")]
     pub(crate) pad: PadArg,
     /// With --timeline: pad frames on either side of a change of prompt.

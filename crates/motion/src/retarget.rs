@@ -24,23 +24,31 @@ pub fn uniform_skeleton(joints: &Joints, target: &[f64; NUM_JOINTS]) -> Result<J
     let ratio = (target[5] + target[8]) / leg;
     let mut frames = Vec::with_capacity(joints.len());
     for (t, pose) in joints.frames.iter().enumerate() {
-        let mut out = [[0.0; 3]; NUM_JOINTS];
-        out[0] = scale(pose[0], ratio);
-        // Parents come before children in SMPL order, so one pass suffices.
-        for j in 1..NUM_JOINTS {
-            let p = PARENTS[j] as usize;
-            let direction = bone_direction(pose, j).ok_or_else(|| {
-                MotionError::Degenerate(format!(
-                    "bone {} -> {} has zero length on frame {t}, and so has every joint after it",
-                    crate::skeleton::JOINT_NAMES[p],
-                    crate::skeleton::JOINT_NAMES[j]
-                ))
-            })?;
-            out[j] = crate::quat::add(out[p], scale(direction, target[j]));
-        }
-        frames.push(out);
+        let out = with_bone_lengths(pose, target).map_err(|j| {
+            MotionError::Degenerate(format!(
+                "bone {} -> {} has zero length on frame {t}, and so has every joint after it",
+                crate::skeleton::JOINT_NAMES[PARENTS[j] as usize],
+                crate::skeleton::JOINT_NAMES[j]
+            ))
+        })?;
+        // The root trajectory scales with the legs; the rest follows it.
+        let shift = sub(scale(pose[0], ratio), pose[0]);
+        frames.push(out.map(|p| crate::quat::add(p, shift)));
     }
     Ok(Joints { frames })
+}
+
+/// `pose` with every bone at `lengths`, each bone's direction kept ([`bone_direction`]) and the
+/// root where it is; `Err(j)` names the first joint whose bone and chain below have no length.
+pub fn with_bone_lengths(pose: &Pose, lengths: &[f64; NUM_JOINTS]) -> Result<Pose, usize> {
+    let mut out = [[0.0; 3]; NUM_JOINTS];
+    out[0] = pose[0];
+    // Parents come before children in SMPL order, so one pass suffices.
+    for j in 1..NUM_JOINTS {
+        let direction = bone_direction(pose, j).ok_or(j)?;
+        out[j] = crate::quat::add(out[PARENTS[j] as usize], scale(direction, lengths[j]));
+    }
+    Ok(out)
 }
 
 /// The unit direction of the bone from `j`'s parent to `j`. Where the source skeleton puts the

@@ -137,6 +137,16 @@ fn check_weights(origin: &str, w: &Weights) -> Result<()> {
     Ok(())
 }
 
+/// The `"version"` of a parsed `kind` file (a control file, a timeline) is `version`, or the
+/// error that names `origin` and says what is wrong.
+pub(crate) fn check_version(value: &serde_json::Value, origin: &str, kind: &str, version: u32) -> Result<()> {
+    match value.get("version") {
+        Some(v) if v.as_u64() == Some(u64::from(version)) => Ok(()),
+        Some(v) => Err(problem(origin, format!("{kind} version {v} is not supported (this program reads version {version})"))),
+        None => Err(problem(origin, format!("no \"version\" field (expected \"version\": {version})"))),
+    }
+}
+
 fn problem(origin: &str, what: impl std::fmt::Display) -> PipelineError {
     PipelineError::Input(format!("{origin}: {what}"))
 }
@@ -178,16 +188,7 @@ impl ControlInput {
             };
             problem(origin, format!("invalid JSON: {e}{hint}"))
         })?;
-        match value.get("version") {
-            Some(v) if v.as_u64() == Some(CONTROL_VERSION as u64) => {}
-            Some(v) => {
-                return Err(problem(
-                    origin,
-                    format!("control file version {v} is not supported (this program reads version {CONTROL_VERSION})"),
-                ))
-            }
-            None => return Err(problem(origin, format!("no \"version\" field (expected \"version\": {CONTROL_VERSION})"))),
-        }
+        check_version(&value, origin, "control file", CONTROL_VERSION)?;
         let file: FileV1 = serde_json::from_value(value).map_err(|e| problem(origin, format!("not a version-1 control file: {e}")))?;
         debug_assert_eq!(file.version, CONTROL_VERSION);
         if file.length == Some(0) {

@@ -6,6 +6,7 @@
 
 use std::ops::Range;
 
+use maskcontrol_metrics::control::distance;
 use maskcontrol_motion::{Joints, NUM_JOINTS};
 
 use crate::control_file::{ControlInput, Target};
@@ -131,8 +132,7 @@ pub fn kept_error(original: &Joints, edited: &Joints, keep: &Keep) -> f64 {
     let mut worst = 0f64;
     for (frame, (a, b)) in original.frames.iter().zip(&edited.frames).enumerate() {
         for joint in (0..NUM_JOINTS).filter(|j| keep.keeps(frame, *j)) {
-            let d = (0..3).map(|i| (a[joint][i] - b[joint][i]).powi(2)).sum::<f64>().sqrt();
-            worst = worst.max(d);
+            worst = worst.max(distance(a[joint], b[joint]));
         }
     }
     worst

@@ -406,19 +406,12 @@ impl Generator {
     /// it) for a blank text: only a controlled request may have one, where the targets alone
     /// steer (a timeline's final pass on its blank canvas).
     fn embed_or_blank(&self, requests: &[Request]) -> Result<Tensor<2>> {
-        let texts: Vec<&str> = requests.iter().map(|r| r.text.trim()).filter(|t| !t.is_empty()).collect();
-        if texts.len() == requests.len() {
-            return self.embed(&texts);
-        }
+        let given: Vec<usize> = (0..requests.len()).filter(|&k| !requests[k].text.trim().is_empty()).collect();
+        let texts: Vec<&str> = given.iter().map(|&k| requests[k].text.trim()).collect();
         let dim = self.encoder.dim();
         let mut rows = vec![0f32; requests.len() * dim];
-        if !texts.is_empty() {
-            let embedded = self.encoder.embed(&texts, 64, &self.device)?;
-            let mut given = embedded.into_iter();
-            for (k, r) in requests.iter().enumerate().filter(|(_, r)| !r.text.trim().is_empty()) {
-                let e = given.next().ok_or_else(|| PipelineError::Model(format!("no embedding for \"{}\"", r.text)))?;
-                rows[k * dim..(k + 1) * dim].copy_from_slice(&e);
-            }
+        for (&k, e) in given.iter().zip(self.encoder.embed(&texts, 64, &self.device)?) {
+            rows[k * dim..(k + 1) * dim].copy_from_slice(&e);
         }
         Ok(Tensor::from_data(TensorData::new(rows, [requests.len(), dim]), &self.device))
     }

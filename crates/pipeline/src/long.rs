@@ -13,7 +13,7 @@ use std::ops::Range;
 
 use maskcontrol_control::{OptimizationConfig, Sphere};
 use maskcontrol_mmm::generate::GenerationConfig;
-use maskcontrol_motion::skeleton::PARENTS;
+use maskcontrol_motion::retarget::{bone_lengths, facing_direction, with_bone_lengths};
 use maskcontrol_motion::{features_in_place, Features, Joints, Pose, NUM_JOINTS};
 
 use crate::control_file::{ControlInput, Target};
@@ -97,10 +97,10 @@ impl Placement {
     /// Where `pose` stands: its pelvis on the ground plane and its facing (HumanML3D's
     /// `cross(up, (r_hip - l_hip) + (r_shoulder - l_shoulder))`).
     pub fn of(pose: &Pose) -> Self {
-        let across: [f64; 3] = std::array::from_fn(|i| pose[2][i] - pose[1][i] + pose[17][i] - pose[16][i]);
-        // cross((0, 1, 0), across) = (across.z, 0, -across.x)
-        let (fx, fz) = (across[2], -across[0]);
-        Self { yaw: fx.atan2(fz), offset: [pose[0][0], pose[0][2]] }
+        let forward = facing_direction(pose);
+        // A pose with no horizontal facing (hips and shoulders on one vertical) keeps +Z.
+        let yaw = if forward.iter().all(|v| v.is_finite()) { forward[0].atan2(forward[2]) } else { 0.0 };
+        Self { yaw, offset: [pose[0][0], pose[0][2]] }
     }
 
     /// A point of the placed frame in the world.
@@ -126,7 +126,7 @@ impl Placement {
 /// canonical start (a frame-0 pelvis target alone still moves it, [`ControlInput::start_offset`]).
 fn first_placement(control: &ControlInput) -> Placement {
     const FACING: [usize; 5] = [0, 1, 2, 16, 17];
-    let mut pose = [[0.0; 3]; maskcontrol_motion::NUM_JOINTS];
+    let mut pose = [[0.0; 3]; NUM_JOINTS];
     let mut found = 0;
     for t in control.targets.iter().filter(|t| t.frame == 0 && FACING.contains(&t.joint)) {
         pose[t.joint] = t.position.map(f64::from);
@@ -208,6 +208,7 @@ impl Generator {
         }
         let mut motions: Vec<Vec<Pose>> = vec![Vec::new(); requests.len()];
         let mut reports: Vec<Vec<ControlReport>> = vec![Vec::new(); requests.len()];
+        let mut bones = vec![[0.0; NUM_JOINTS]; requests.len()];
         let most = plans.iter().map(Vec::len).max().unwrap_or(0);
         for w in 0..most {
             let active: Vec<usize> = (0..requests.len()).filter(|k| plans[*k].len() > w).collect();
@@ -231,9 +232,9 @@ impl Generator {
                 let mut placed: Vec<Pose> = m.joints.frames.iter().map(|pose| pose.map(|p| placement.apply(p))).collect();
                 // Each window's body stage makes it rigid at its own bone lengths; the whole
                 // motion keeps the first window's.
-                if w > 0 {
-                    let lengths = bone_lengths(&motions[k][..plans[k][0].len().min(motions[k].len())]);
-                    placed.iter_mut().for_each(|pose| *pose = with_bone_lengths(pose, &lengths));
+                match w {
+                    0 => bones[k] = median_bone_lengths(&placed),
+                    _ => placed.iter_mut().for_each(|pose| *pose = with_bone_lengths(pose, &bones[k]).unwrap_or(*pose)),
                 }
                 stitch(&mut motions[k], window.start, &placed);
                 reports[k].push(m.report);
@@ -251,35 +252,14 @@ impl Generator {
     }
 }
 
-/// Each bone's median length over `frames` (0 for the root).
-pub fn bone_lengths(frames: &[Pose]) -> [f64; NUM_JOINTS] {
-    std::array::from_fn(|j| match j {
-        0 => 0.0,
-        _ => {
-            let parent = PARENTS[j] as usize;
-            let mut v: Vec<f64> = frames.iter().map(|p| distance(p[j], p[parent])).collect();
-            v.sort_by(f64::total_cmp);
-            v.get(v.len() / 2).copied().unwrap_or(0.0)
-        }
+/// Each bone's median length over `frames` (the upper median; 0 for the root).
+pub fn median_bone_lengths(frames: &[Pose]) -> [f64; NUM_JOINTS] {
+    let per_frame: Vec<[f64; NUM_JOINTS]> = frames.iter().map(bone_lengths).collect();
+    std::array::from_fn(|j| {
+        let mut v: Vec<f64> = per_frame.iter().map(|l| l[j]).collect();
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
     })
-}
-
-/// `pose` with every bone at `lengths`, its directions kept (parents before children, from the
-/// root, which stays).
-pub fn with_bone_lengths(pose: &Pose, lengths: &[f64; NUM_JOINTS]) -> Pose {
-    let mut out = *pose;
-    for j in 1..NUM_JOINTS {
-        let parent = PARENTS[j] as usize;
-        let d: [f64; 3] = std::array::from_fn(|i| pose[j][i] - pose[parent][i]);
-        let n = distance(pose[j], pose[parent]);
-        let scale = if n > 1e-9 { lengths[j] / n } else { 1.0 };
-        out[j] = std::array::from_fn(|i| out[parent][i] + d[i] * scale);
-    }
-    out
-}
-
-fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
-    (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt()
 }
 
 /// Append `window` (placed in the world) to `motion` at frame `start`: over the frames both
@@ -343,6 +323,8 @@ pub fn equal_segments(texts: &[String], frames: usize) -> Vec<Segment> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use maskcontrol_metrics::control::distance;
+    use maskcontrol_motion::skeleton::PARENTS;
 
     #[test]
     fn windows_cover_any_length_with_the_overlap() {
@@ -410,7 +392,7 @@ mod tests {
             pose[j] = [pose[parent][0] + 0.1 * j as f64, pose[parent][1] - 0.05, pose[parent][2]];
         }
         let lengths: [f64; NUM_JOINTS] = std::array::from_fn(|j| if j == 0 { 0.0 } else { 0.2 });
-        let out = with_bone_lengths(&pose, &lengths);
+        let out = with_bone_lengths(&pose, &lengths).unwrap();
         assert_eq!(out[0], pose[0]);
         for j in 1..NUM_JOINTS {
             let parent = PARENTS[j] as usize;
@@ -421,7 +403,10 @@ mod tests {
             );
             assert!((a[0] * b[1] - a[1] * b[0]).abs() < 1e-12, "the same direction");
         }
-        assert_eq!(bone_lengths(&[out, out])[5], 0.2);
+        // The median over frames: the right knee's bone at 0.1, 0.3 and 0.2 m.
+        let frames: Vec<Pose> =
+            [0.1, 0.3, 0.2].iter().map(|l| std::array::from_fn(|j| if j == 5 { [0.0, -l, 0.0] } else { [0.0; 3] })).collect();
+        assert_eq!(median_bone_lengths(&frames)[5], 0.2);
     }
 
     #[test]

@@ -39,7 +39,7 @@ use serde::Deserialize;
 use maskcontrol_control::OptimizationConfig;
 use maskcontrol_mmm::generate::GenerationConfig;
 
-use crate::control_file::{ControlInput, Target};
+use crate::control_file::{check_version, ControlInput, Target};
 use crate::long::{LongMotion, LongRequest, Segment};
 use crate::{PipelineError, Request, Result};
 
@@ -185,16 +185,7 @@ impl Timeline {
     /// Parse a version-1 timeline's text; `origin` names it in errors.
     pub fn from_json(text: &str, origin: &str) -> Result<Self> {
         let value: serde_json::Value = serde_json::from_str(text).map_err(|e| problem(origin, format!("invalid JSON: {e}")))?;
-        match value.get("version") {
-            Some(v) if v.as_u64() == Some(TIMELINE_VERSION as u64) => {}
-            Some(v) => {
-                return Err(problem(
-                    origin,
-                    format!("timeline version {v} is not supported (this program reads version {TIMELINE_VERSION})"),
-                ))
-            }
-            None => return Err(problem(origin, format!("no \"version\" field (expected \"version\": {TIMELINE_VERSION})"))),
-        }
+        check_version(&value, origin, "timeline", TIMELINE_VERSION)?;
         let file: FileV1 = serde_json::from_value(value).map_err(|e| problem(origin, format!("not a version-1 timeline: {e}")))?;
         debug_assert_eq!(file.version, TIMELINE_VERSION);
         let scale = match file.unit.as_deref() {

@@ -17,6 +17,7 @@ use std::collections::BTreeMap;
 use maskcontrol_control::OptimizationConfig;
 use maskcontrol_data::bandai::parse_bandai_name;
 use maskcontrol_data::humanml3d::{Dataset, Split, FPS};
+use maskcontrol_metrics::control::distance;
 use maskcontrol_metrics::physical::{Expectation, Measures, Side, Thresholds};
 use maskcontrol_metrics::realism::{max_joint_speed, quantile, Realism};
 use maskcontrol_metrics::text_motion::{fid, r_precision};
@@ -195,7 +196,7 @@ pub fn transition_distance(joints: &Joints, points: &[usize]) -> Vec<f64> {
         .filter(|&&t| t >= 1 && t < joints.len())
         .map(|&t| {
             let (a, b) = (body_frame(&joints.frames[t - 1]), body_frame(&joints.frames[t]));
-            (0..NUM_JOINTS).map(|j| (0..3).map(|i| (a[j][i] - b[j][i]).powi(2)).sum::<f64>().sqrt()).sum::<f64>() / NUM_JOINTS as f64
+            (0..NUM_JOINTS).map(|j| distance(a[j], b[j])).sum::<f64>() / NUM_JOINTS as f64
         })
         .collect()
 }

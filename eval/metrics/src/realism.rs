@@ -7,7 +7,7 @@ use maskcontrol_motion::skeleton::{JOINT_NAMES, NUM_JOINTS, PARENTS};
 use maskcontrol_motion::Joints;
 use serde::Serialize;
 
-use crate::control::foot_skating_ratio;
+use crate::control::{distance, foot_skating_ratio};
 
 /// The toe joints (HumanML3D 10 and 11), whose height is the floor contact.
 const TOES: [usize; 2] = [10, 11];
@@ -94,11 +94,7 @@ impl Realism {
 /// Per frame-to-frame step, the speed of the fastest joint (m/s): a seam or a window's join
 /// that jumps shows here, where the data's own steps give the scale.
 pub fn max_joint_speed(joints: &Joints, fps: f64) -> Vec<f64> {
-    joints
-        .frames
-        .windows(2)
-        .map(|w| (0..NUM_JOINTS).map(|j| (0..3).map(|i| (w[1][j][i] - w[0][j][i]).powi(2)).sum::<f64>().sqrt() * fps).fold(0.0, f64::max))
-        .collect()
+    joints.frames.windows(2).map(|w| (0..NUM_JOINTS).map(|j| distance(w[1][j], w[0][j]) * fps).fold(0.0, f64::max)).collect()
 }
 
 /// The `q` quantile (0..=1) of `values`, by the nearest rank (`None` for no values).
