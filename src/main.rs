@@ -65,6 +65,9 @@ enum Command {
     Bench(commands::bench::BenchArgs),
     /// List the compiled-in backends and check that the chosen one runs.
     Backends,
+    /// The studio in a browser: type a prompt, draw a path, pin a joint, watch the motion
+    /// (a web server with a JSON job API, on 127.0.0.1 unless --host says otherwise).
+    Serve(commands::serve::ServeArgs),
 }
 
 fn main() -> ExitCode {
@@ -94,6 +97,7 @@ fn main() -> ExitCode {
         Command::Model(c) => commands::model::run(c),
         Command::Plot(c) => commands::plot::run(c),
         Command::Bench(c) => commands::bench::run(c, cli.backend),
+        Command::Serve(c) => commands::serve::run(c, cli.backend),
         Command::Backends => backend::check(cli.backend.unwrap_or(backend::Backend::Cpu)),
     };
     match result {

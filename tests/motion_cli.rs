@@ -152,3 +152,50 @@ fn nan_features_and_wrong_joint_shapes_are_refused() {
     assert_clean_failure(&maskcontrol(&["motion", "to-features", "--joints", path_str(&one), "--out", path_str(&out)]), "too short");
     assert!(!out.exists());
 }
+
+/// `motion from-bvh` on one real CMU take and one Bandai-Namco clip: whole, at 20 fps, upright,
+/// on the floor, in the control files' frame; `control from-motion` takes its joints.
+#[test]
+fn from_bvh_converts_one_cmu_and_one_bandai_namco_file() {
+    let dir = tmp();
+    let cmu = repo().join("tests/data/cmu/01_01-6s.bvh");
+    let cases = [(cmu.clone(), "cmu", 119, 2.0), (bandai_clip("dataset-1_walk-left_tired_001"), "bandai-namco", 91, 3.0)];
+    for (file, preset, frames, travel) in cases {
+        let out = dir.path().join(preset);
+        let o = maskcontrol(&["motion", "from-bvh", path_str(&file), "--preset", preset, "--out", path_str(&out)]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let joints = read_joints(&out.join("joints.npy")).unwrap();
+        assert_eq!(joints.len(), frames, "{preset}");
+        assert_eq!(read_features(&out.join("features.npy")).unwrap().len(), frames);
+        assert!(std::fs::read_to_string(out.join("motion.html")).unwrap().contains("\"fps\":20.0"));
+        let start = joints.frames[0][0];
+        assert!(start[0].abs() < 1e-4 && start[2].abs() < 1e-4, "starts at the origin: {start:?}");
+        let lowest = joints.frames.iter().flatten().map(|p| p[1]).fold(f64::MAX, f64::min);
+        let head = joints.frames.iter().map(|f| f[15][1]).fold(0.0, f64::max);
+        assert!(lowest.abs() < 0.01 && (1.4..2.0).contains(&head), "{preset}: lowest joint {lowest} m, head up to {head} m");
+        let last = joints.frames[frames - 1][0];
+        let moved = (last[0].powi(2) + last[2].powi(2)).sqrt();
+        assert!(moved > travel * 0.6 && last[2] > 0.0, "{preset}: the pelvis travels forward ({last:?})");
+        let control = dir.path().join(format!("{preset}.json"));
+        let o = maskcontrol(&[
+            "control",
+            "from-motion",
+            "--joints",
+            path_str(&out.join("joints.npy")),
+            "--every",
+            "8",
+            "--out",
+            path_str(&control),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        maskcontrol_pipeline::control_file::ControlInput::read(&control).unwrap();
+    }
+    // The wrong map names what the file lacks; a broken file is named with its problem.
+    let o = maskcontrol(&["motion", "from-bvh", path_str(&cmu), "--preset", "bandai-namco", "--out", path_str(&dir.path().join("x"))]);
+    assert_clean_failure(&o, "01_01-6s.bvh");
+    assert!(stderr(&o).contains("lacks"), "{}", stderr(&o));
+    let broken = dir.path().join("broken.bvh");
+    std::fs::write(&broken, "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0\n").unwrap();
+    assert_clean_failure(&maskcontrol(&["motion", "from-bvh", path_str(&broken), "--out", path_str(&dir.path().join("y"))]), "broken.bvh");
+    assert!(!dir.path().join("y").exists(), "nothing written for a broken file");
+}

@@ -9,6 +9,7 @@ use maskcontrol_data::viewer;
 use maskcontrol_metrics::realism::Realism;
 use maskcontrol_motion::{recover_from_ric, Features, Joints, JOINT_NAMES};
 use maskcontrol_pipeline::control_file::ControlInput;
+use maskcontrol_pipeline::report::markers;
 use maskcontrol_pipeline::{ControlReport, Generator, Request};
 
 use crate::backend::{self, Backend};
@@ -307,21 +308,4 @@ fn hint_more_passes(control: &ControlInput, report: &ControlReport, optimization
             }
         );
     }
-}
-
-/// The viewer's and the picture's markers: each target coloured by its error, each obstacle.
-pub(crate) fn markers(control: Option<&ControlInput>, report: Option<&ControlReport>) -> Vec<viewer::Marker> {
-    let targets = report.into_iter().flat_map(|r| &r.targets).map(|r| viewer::Marker {
-        frame: Some(r.frame),
-        position: r.target,
-        error_m: Some(r.error_m),
-        radius: None,
-    });
-    let spheres = control.into_iter().flat_map(|c| &c.obstacles).map(|o| viewer::Marker {
-        frame: None,
-        position: o.center.map(f64::from),
-        error_m: None,
-        radius: Some(o.radius as f64),
-    });
-    targets.chain(spheres).collect()
 }

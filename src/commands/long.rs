@@ -11,7 +11,8 @@ use maskcontrol_pipeline::timeline::{Pad, Timeline, TimelineRequest};
 use maskcontrol_pipeline::Generator;
 
 use crate::backend::{self, Backend};
-use crate::commands::generate::{markers, print_realism, warn_about_control, GenerateArgs, PadArg};
+use crate::commands::generate::{print_realism, warn_about_control, GenerateArgs, PadArg};
+use maskcontrol_pipeline::report::markers;
 
 pub fn run(a: &GenerateArgs, control: Option<ControlInput>, length: usize, backend: Option<Backend>) -> Result<()> {
     if a.repeats == 0 {

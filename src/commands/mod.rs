@@ -11,6 +11,7 @@ pub mod motion;
 pub mod plot;
 pub mod prepare;
 pub mod sampling;
+pub mod serve;
 pub mod text;
 pub mod train;
 pub mod vq;

@@ -16,6 +16,10 @@ pub enum Motion {
     ToFeatures(ToFeatures),
     /// Write a self-contained HTML page that plays the motion in 3D.
     View(View),
+    /// One BVH file -> joints.npy, features.npy and motion.html, whole (no windows, no dataset
+    /// split), in the frame control files use (start at the origin facing +Z, on the floor);
+    /// `control from-motion --joints DIR/joints.npy` makes targets of it.
+    FromBvh(FromBvh),
     /// Largest and mean absolute difference between two arrays of the same shape.
     Compare {
         a: PathBuf,
@@ -102,8 +106,44 @@ pub struct View {
     fps: f64,
 }
 
+#[derive(Args)]
+pub struct FromBvh {
+    /// The BVH file.
+    file: PathBuf,
+    /// Built-in joint map: bandai-namco, cmu (the common 31-joint CMU conversion) or mixamo.
+    #[arg(long, default_value = "bandai-namco", conflicts_with = "map")]
+    preset: String,
+    /// A joint map TOML file instead of a preset (see configs/bvh/).
+    #[arg(long)]
+    map: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+fn from_bvh(a: FromBvh) -> Result<()> {
+    let map = super::prepare::joint_map(&a.preset, a.map.as_deref())?;
+    let text = std::fs::read_to_string(&a.file).map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", a.file.display()))?;
+    let (features, joints) = maskcontrol_data::prepare::convert_one(&text, &map, &ProcessOptions::default())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", a.file.display()))?;
+    write_features(&a.out.join("features.npy"), &features)?;
+    write_joints(&a.out.join("joints.npy"), &joints)?;
+    let title = a.file.file_name().unwrap_or_default().to_string_lossy().into_owned();
+    viewer::write(&a.out.join("motion.html"), &joints, &title, FPS, &[])?;
+    println!(
+        "{}: {} frames at {FPS} fps ({:.1} s) -> {} (joints.npy, features.npy, motion.html)",
+        a.file.display(),
+        joints.len(),
+        joints.len() as f64 / FPS,
+        a.out.display()
+    );
+    super::generate::print_realism(&a.out, &joints);
+    Ok(())
+}
+
 pub fn run(cmd: Motion) -> Result<()> {
     match cmd {
+        Motion::FromBvh(a) => from_bvh(a)?,
         Motion::ToJoints(a) => {
             let joints = recover_from_ric(&a.norm.read(&a.features)?);
             write_joints(&a.out, &joints)?;

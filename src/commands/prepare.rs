@@ -59,15 +59,20 @@ pub struct BvhArgs {
     speeds: Vec<f64>,
 }
 
-pub fn run(cmd: Prepare) -> Result<()> {
-    let Prepare::Bvh(a) = cmd;
-    let map = match &a.map {
+/// A `--map` file, else the built-in `--preset`.
+pub(crate) fn joint_map(preset: &str, map: Option<&std::path::Path>) -> Result<JointMap> {
+    match map {
         Some(path) => {
             let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
-            JointMap::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
+            JointMap::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
         }
-        None => JointMap::preset(&a.preset).map_err(anyhow::Error::msg)?,
-    };
+        None => JointMap::preset(preset).map_err(anyhow::Error::msg),
+    }
+}
+
+pub fn run(cmd: Prepare) -> Result<()> {
+    let Prepare::Bvh(a) = cmd;
+    let map = joint_map(&a.preset, a.map.as_deref())?;
     if a.max_frames < 1 || a.window_stride < 1 {
         anyhow::bail!("--max-frames and --window-stride must be at least 1");
     }

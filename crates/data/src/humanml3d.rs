@@ -186,6 +186,16 @@ pub fn write_joints(path: &Path, joints: &Joints) -> Result<()> {
     npy::write_f32(path, &[joints.len(), NUM_JOINTS, 3], &joints.to_flat())
 }
 
+/// `features.npy`'s bytes.
+pub fn features_npy(features: &Features) -> Vec<u8> {
+    npy::encode_f32(&[features.len(), FEATURE_DIM], &features.to_flat())
+}
+
+/// `joints.npy`'s bytes.
+pub fn joints_npy(joints: &Joints) -> Vec<u8> {
+    npy::encode_f32(&[joints.len(), NUM_JOINTS, 3], &joints.to_flat())
+}
+
 /// Mean and std files of shape `(263,)` (or a MaskControl `moment.npy` of shape `(2, 263)`
 /// passed as both).
 pub fn read_normalizer(mean_path: &Path, std_path: &Path) -> Result<Normalizer> {

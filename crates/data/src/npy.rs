@@ -120,12 +120,22 @@ pub fn write_f64(path: &Path, shape: &[usize], data: &[f64]) -> Result<()> {
 
 fn write<T: npyz::AutoSerialize + Copy>(path: &Path, shape: &[usize], data: &[T]) -> Result<()> {
     check_len(path, shape, data.len())?;
+    write_atomic(path, |w| encode_into(w, shape, data))
+}
+
+/// A float32 C-order `.npy` file's bytes (what a server hands out without touching the disk).
+pub fn encode_f32(shape: &[usize], data: &[f32]) -> Vec<u8> {
+    assert_eq!(shape.iter().product::<usize>(), data.len(), "the shape holds the data");
+    let mut bytes = Vec::with_capacity(128 + 4 * data.len());
+    encode_into(&mut bytes, shape, data).expect("writing to memory does not fail");
+    bytes
+}
+
+fn encode_into<T: npyz::AutoSerialize + Copy>(w: &mut dyn std::io::Write, shape: &[usize], data: &[T]) -> std::io::Result<()> {
     let dims: Vec<u64> = shape.iter().map(|d| *d as u64).collect();
-    write_atomic(path, |w| {
-        let mut writer = npyz::WriteOptions::new().default_dtype().shape(&dims).writer(w).begin_nd()?;
-        writer.extend(data.iter().copied())?;
-        writer.finish()
-    })
+    let mut writer = npyz::WriteOptions::new().default_dtype().shape(&dims).writer(w).begin_nd()?;
+    writer.extend(data.iter().copied())?;
+    writer.finish()
 }
 
 fn check_len(path: &Path, shape: &[usize], len: usize) -> Result<()> {

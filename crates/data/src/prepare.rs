@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use maskcontrol_motion::process::{process, ProcessOptions};
 use maskcontrol_motion::retarget::{mirror, resample};
-use maskcontrol_motion::{recover_from_ric, FeatureMoments, Joints};
+use maskcontrol_motion::{recover_from_ric, FeatureMoments, Features, Joints};
 use rayon::prelude::*;
 
 use crate::bandai::{discover, ClipSource, ATTRIBUTION};
@@ -222,7 +222,9 @@ fn build(clips: &[ClipSource], dir: &Path, options: &PrepareOptions, progress: &
         return Err(DataError::Invalid("conversion stopped".into()));
     }
     if report.train.clips == 0 {
-        return Err(DataError::Invalid("no clip landed in the train split".into()));
+        return Err(DataError::Invalid(
+            "no clip landed in the train split (for a single file, `maskcontrol motion from-bvh FILE.bvh --out DIR`)".into(),
+        ));
     }
     for (split, list) in Split::ALL.iter().zip(ids.iter_mut()) {
         list.sort();
@@ -247,6 +249,20 @@ fn build(clips: &[ClipSource], dir: &Path, options: &PrepareOptions, progress: &
 pub fn map_clip(text: &str, map: &JointMap) -> std::result::Result<(Joints, f64), String> {
     let bvh = Bvh::parse(text)?;
     Ok((map.apply(&bvh)?, bvh.fps()))
+}
+
+/// One BVH file as one motion, whole (no windows, no split): the joint map, 20 fps, HumanML3D
+/// processing (start at the origin facing +Z, feet on the floor). Returns the features and the
+/// joints they give back, the frame control files use.
+pub fn convert_one(text: &str, map: &JointMap, options: &ProcessOptions) -> std::result::Result<(Features, Joints), String> {
+    let (mapped, fps) = map_clip(text, map)?;
+    let joints = resample(&mapped, fps, FPS).map_err(|e| e.to_string())?;
+    if joints.len() < 2 {
+        return Err(format!("only {} frame(s) at 20 fps, at least 2 needed", joints.len()));
+    }
+    let (features, _) = process(&joints, options).map_err(|e| e.to_string())?;
+    let recovered = recover_from_ric(&features);
+    Ok((features, recovered))
 }
 
 fn convert_clip(clip: &ClipSource, dir: &Path, options: &PrepareOptions) -> std::result::Result<ClipResult, String> {

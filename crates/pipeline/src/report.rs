@@ -186,3 +186,21 @@ impl ControlReport {
         serde_json::to_string_pretty(self).expect("plain data serialises")
     }
 }
+
+/// The viewer's and the picture's markers: each target coloured by its error, each obstacle.
+pub fn markers(control: Option<&ControlInput>, report: Option<&ControlReport>) -> Vec<maskcontrol_data::viewer::Marker> {
+    use maskcontrol_data::viewer::Marker;
+    let targets = report.into_iter().flat_map(|r| &r.targets).map(|r| Marker {
+        frame: Some(r.frame),
+        position: r.target,
+        error_m: Some(r.error_m),
+        radius: None,
+    });
+    let spheres = control.into_iter().flat_map(|c| &c.obstacles).map(|o| Marker {
+        frame: None,
+        position: o.center.map(f64::from),
+        error_m: None,
+        radius: Some(o.radius as f64),
+    });
+    targets.chain(spheres).collect()
+}
