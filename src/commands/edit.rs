@@ -68,7 +68,7 @@ pub fn run(a: EditArgs, backend: Option<Backend>) -> Result<()> {
     let start = std::time::Instant::now();
     let windows = maskcontrol_pipeline::long::plan_windows(motion.len(), &[], &generator.lengths(), maskcontrol_pipeline::long::OVERLAP);
     let bar = super::progress_bar(windows.len() as u64 * optimization.planned_iterations(config.steps), "optimisation iterations");
-    let mut out = generator.generate_long(std::slice::from_ref(&request), &config, true, &optimization, &mut |n| bar.inc(n))?;
+    let mut out = generator.generate_long(std::slice::from_ref(&request), &config, true, &optimization, &mut |t| bar.inc(t.iterations))?;
     bar.finish_and_clear();
     let mut edited = out.remove(0);
     let optimised = kept_error(&motion, &edited.joints, &keep);

@@ -557,7 +557,7 @@ fn timeline(
         t.seed,
         &config,
         &optimization,
-        &mut |n| bar.inc(n),
+        &mut |t| bar.inc(t.iterations),
     )?;
     bar.finish_and_clear();
     let table = markdown(&report);
@@ -616,7 +616,8 @@ fn edit_check(
     let (_, dataset, generator) = load(&io, backend)?;
     let bar =
         super::progress_bar(2 * clips.div_ceil(32) as u64 * 2 * optimization.planned_iterations(config.steps), "optimisation iterations");
-    let report = maskcontrol_harness::edit::edit_check(&generator, &dataset, split, clips, &config, &optimization, &mut |n| bar.inc(n))?;
+    let report =
+        maskcontrol_harness::edit::edit_check(&generator, &dataset, split, clips, &config, &optimization, &mut |t| bar.inc(t.iterations))?;
     bar.finish_and_clear();
     println!("train clips' 99.9th percentile of the fastest joint's frame step: {:.2} m/s", report.data_speed_p999_m_per_s);
     println!("| Edit | clips | kept, optimised (median / worst, mm) | kept, returned (worst, mm) | seams above p99.9 | seam speed worst (m/s) | foot skating | worst bone range (cm) | s / clip |");

@@ -157,7 +157,7 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
             match optimization.body.is_on() {
                 true => {
                     let bar = super::progress_bar(requests.len().div_ceil(32) as u64 * optimization.body.iters as u64, "body passes");
-                    let settled = generator.settle(&decoded, &optimization.body, &mut |n| bar.inc(n))?;
+                    let settled = generator.settle(&decoded, &optimization.body, &mut |t| bar.inc(t.iterations))?;
                     bar.finish_and_clear();
                     settled.into_iter().map(|(f, j)| (j, f, None)).collect()
                 }
@@ -171,8 +171,8 @@ pub fn run(a: GenerateArgs, backend: Option<Backend>) -> Result<()> {
             let chunks = requests.len().div_ceil(32) as u64;
             let bar = super::progress_bar(chunks * optimization.planned_iterations(config.steps), "optimisation iterations");
             let controls = vec![c.clone(); requests.len()];
-            let out =
-                generator.generate_controlled(&requests, &controls, &config, !a.no_regularizer, &optimization, &mut |n| bar.inc(n))?;
+            let out = generator
+                .generate_controlled(&requests, &controls, &config, !a.no_regularizer, &optimization, &mut |t| bar.inc(t.iterations))?;
             bar.finish_and_clear();
             out.into_iter().map(|m| (m.joints, m.features, Some(m.report))).collect()
         }

@@ -57,7 +57,7 @@ pub fn run(a: &GenerateArgs, control: Option<ControlInput>, length: usize, backe
                 .map(|s| TimelineRequest { timeline: t.clone(), control: control.clone(), seed: *s, pad: a.pad_frames, mode })
                 .collect();
             let bar = super::progress_bar(windows * per_window * 2, "optimisation iterations");
-            let out = generator.generate_timelines(&requests, &config, !a.no_regularizer, &optimization, &mut |n| bar.inc(n))?;
+            let out = generator.generate_timelines(&requests, &config, !a.no_regularizer, &optimization, &mut |t| bar.inc(t.iterations))?;
             bar.finish_and_clear();
             own = out.iter().map(|m| m.prompts.iter().map(maskcontrol_motion::recover_from_ric).collect()).collect();
             out.into_iter().map(|m| (m.motion, Some(m.stitched))).unzip()
@@ -73,7 +73,7 @@ pub fn run(a: &GenerateArgs, control: Option<ControlInput>, length: usize, backe
                 })
                 .collect();
             let bar = super::progress_bar(windows * per_window, "optimisation iterations");
-            let out = generator.generate_long(&requests, &config, !a.no_regularizer, &optimization, &mut |n| bar.inc(n))?;
+            let out = generator.generate_long(&requests, &config, !a.no_regularizer, &optimization, &mut |t| bar.inc(t.iterations))?;
             bar.finish_and_clear();
             let n = out.len();
             (out, vec![None; n])

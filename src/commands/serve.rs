@@ -24,8 +24,7 @@ pub struct ServeArgs {
     /// Sentence encoder folder [default: $MASKCONTROL_HOME/data/text-encoder/all-MiniLM-L6-v2].
     #[arg(long)]
     text_encoder: Option<PathBuf>,
-    /// Jobs generated at once [default: half the cores, at least 1: one job's tensor work
-    /// already runs on every core].
+    /// Jobs generated at once [default: one per core: a single job leaves cores idle].
     #[arg(long)]
     workers: Option<usize>,
     /// Jobs waiting beyond the running ones; more are answered 429 with a Retry-After.

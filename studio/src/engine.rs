@@ -1,7 +1,7 @@
 //! One job's work: a request checked as the CLI checks a control file, then generated with the
 //! model folder's [`Generator`] into everything the API hands out, all in memory.
 
-use maskcontrol_control::{BodySettings, OptimizationConfig, Preset};
+use maskcontrol_control::{BodySettings, OptimizationConfig, Preset, Progress};
 use maskcontrol_data::humanml3d::{features_npy, joints_npy, FPS};
 use maskcontrol_data::viewer;
 use maskcontrol_metrics::realism::Realism;
@@ -146,7 +146,7 @@ impl Engine {
 
     /// Generate `request`; `progress` hears of every optimisation iteration (it may unwind to
     /// stop the job: nothing here holds a lock or leaves state behind).
-    pub fn run(&self, request: &JobRequest, progress: &mut dyn FnMut(u64)) -> Result<Artifacts, PipelineError> {
+    pub fn run(&self, request: &JobRequest, progress: Progress<'_>) -> Result<Artifacts, PipelineError> {
         let requests = [Request { text: request.text.clone(), frames: request.frames, seed: request.seed }];
         let controls = [request.control.clone()];
         let optimization = request.optimization();

@@ -14,6 +14,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, OnceLock};
 use std::time::{Duration, Instant};
 
+use maskcontrol_control::Tick;
 use serde::Serialize;
 use tokio::sync::watch;
 
@@ -36,16 +37,11 @@ pub struct Limits {
 
 impl Default for Limits {
     fn default() -> Self {
-        // One job already runs its tensor work on every core (burn-flex's rayon pool), so a
-        // second worker per two cores only helps while the other waits on the small steps.
+        // One job's tensors are small (batch 1): its kernels leave cores idle, so a worker per
+        // core nearly doubles the jobs per minute on two cores, and more workers add nothing
+        // (BENCHMARKS.md, "The studio").
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        Self {
-            workers: cores.div_ceil(2),
-            queue: 16,
-            job_time: Duration::from_secs(300),
-            keep_jobs: 100,
-            keep_time: Duration::from_secs(3600),
-        }
+        Self { workers: cores, queue: 16, job_time: Duration::from_secs(300), keep_jobs: 100, keep_time: Duration::from_secs(3600) }
     }
 }
 
@@ -82,6 +78,10 @@ pub struct Snapshot {
     pub stage: &'static str,
     /// Seconds since the job started running (0 while queued).
     pub seconds: f64,
+    /// The target errors (m) after the last optimisation iteration so far: the mean over the
+    /// targets and the worst.
+    pub mean_error_m: Option<f64>,
+    pub worst_error_m: Option<f64>,
     pub error: Option<String>,
     pub summary: Option<Summary>,
 }
@@ -200,6 +200,8 @@ impl Jobs {
             planned,
             stage: "queued",
             seconds: 0.0,
+            mean_error_m: None,
+            worst_error_m: None,
             error: None,
             summary: None,
         };
@@ -319,12 +321,15 @@ impl Jobs {
             s.stage = "unmasking";
         });
         let mut done = 0u64;
-        let mut progress = |n: u64| {
-            done += n;
+        let mut progress = |tick: Tick| {
+            done += tick.iterations;
             job.update(|s| {
                 s.iterations = done;
                 s.stage = stage_of(done);
                 s.seconds = started.elapsed().as_secs_f64();
+                if let Some((mean, worst)) = tick.errors {
+                    (s.mean_error_m, s.worst_error_m) = (Some(mean), Some(worst));
+                }
             });
             if job.cancel.load(Ordering::SeqCst) {
                 resume_unwind(Box::new(Stop::Cancelled));

@@ -20,7 +20,7 @@ fn a_job_end_to_end_with_events_report_and_files() {
 
     // The events: progress snapshots with rising iteration counts, then one `end`.
     let events = agent.get(&format!("{base}/api/jobs/{id}/events")).call().unwrap();
-    let (mut kinds, mut iterations, mut end) = (vec![], vec![], None);
+    let (mut kinds, mut iterations, mut worst, mut end) = (vec![], vec![], vec![], None);
     let mut current = String::new();
     for line in BufReader::new(events.into_body().into_reader()).lines() {
         let line = line.unwrap();
@@ -29,6 +29,7 @@ fn a_job_end_to_end_with_events_report_and_files() {
         } else if let Some(data) = line.strip_prefix("data: ") {
             let snapshot: serde_json::Value = serde_json::from_str(data).unwrap();
             iterations.push(snapshot["iterations"].as_u64().unwrap());
+            worst.extend(snapshot["worst_error_m"].as_f64());
             kinds.push(current.clone());
             if current == "end" {
                 end = Some(snapshot);
@@ -40,6 +41,8 @@ fn a_job_end_to_end_with_events_report_and_files() {
     assert_eq!(end["state"], "done", "{end}");
     assert!(kinds.iter().filter(|k| *k == "progress").count() >= 2, "progress events: {kinds:?}");
     assert!(iterations.windows(2).all(|w| w[0] <= w[1]) && iterations.last() > iterations.first(), "{iterations:?}");
+    // The errors so far fall as the optimisation runs, to the report's.
+    assert!(worst.len() >= 2 && worst[0] > 2.0 * worst[worst.len() - 1], "worst target error along the events: {worst:?}");
 
     // The summary matches the joints file: the pelvis where the report says it is.
     let job = get(&agent, &format!("{base}/api/jobs/{id}")).json();
@@ -65,6 +68,14 @@ fn a_job_end_to_end_with_events_report_and_files() {
     assert!(String::from_utf8_lossy(&html.body).contains("a person walks forward"));
     let features = get(&agent, &format!("{base}/api/jobs/{id}/features.npy"));
     assert_eq!(npyz::NpyFile::new(&features.body[..]).unwrap().shape(), &[80, 263]);
+    // A BVH upload: the CMU take's joints in the control files' frame, for the page's targets.
+    let cmu = std::fs::read(maskcontrol_pipeline::home::home().join("tests/data/cmu/01_01-6s.bvh")).unwrap();
+    let joints = post(&agent, &format!("{base}/api/bvh?preset=cmu"), &cmu).json();
+    assert_eq!((joints["fps"].as_f64(), joints["frames"].as_u64()), (Some(20.0), Some(119)), "{}", joints["error"]);
+    let start = &joints["joints"][0][0];
+    assert!(start[0].as_f64().unwrap().abs() < 1e-3 && start[2].as_f64().unwrap().abs() < 1e-3, "{start}");
+    let wrong = post(&agent, &format!("{base}/api/bvh?preset=bandai-namco"), &cmu);
+    assert!(wrong.status == 400 && wrong.json()["error"].as_str().unwrap().contains("lacks"));
     // A page for the studio itself.
     let page = get(&agent, &format!("{base}/"));
     assert!(page.status == 200 && String::from_utf8_lossy(&page.body).contains("MaskControl studio"));

@@ -1,6 +1,6 @@
 //! The studio in a real browser: headless Chromium (Debian's `chromium`, which scripts/setup.sh
 //! installs) driven through the DevTools protocol. Draw a pelvis path with the mouse, pin the
-//! right wrist, Generate with `accurate`, read the errors from the page, and check that the
+//! right wrist, add an obstacle, Generate with `accurate`, read the errors from the page, and check that the
 //! motion's 3D canvas is drawn (against the blank frame before it).
 
 mod common;
@@ -76,7 +76,7 @@ fn draw_a_path_generate_and_see_the_motion() {
     let url = format!("http://{}/", server.addr);
     let options = LaunchOptions::default_builder()
         .path(Some(chromium()))
-        .window_size(Some((1400, 900)))
+        .window_size(Some((1400, 1000)))
         // Root in a container has no user namespaces for Chromium's sandbox.
         .sandbox(false)
         .idle_browser_timeout(Duration::from_secs(300))
@@ -108,6 +108,11 @@ fn draw_a_path_generate_and_see_the_motion() {
     let (px, py) = at(0.55, 0.62);
     tab.click_point(headless_chrome::browser::tab::point::Point { x: px, y: py }).unwrap();
     assert_eq!(eval(&tab, "state.pins.length"), serde_json::json!(1));
+    // An obstacle the pelvis keeps out of, to the right of the start.
+    tab.find_element("button[data-mode=obstacle]").unwrap().click().unwrap();
+    let (ox, oy) = at(0.68, 0.72);
+    tab.click_point(headless_chrome::browser::tab::point::Point { x: ox, y: oy }).unwrap();
+    assert_eq!(eval(&tab, "control().obstacles.length"), serde_json::json!(1));
     eval(&tab, "(document.getElementById('text').value = 'a person walks forward and turns left', document.getElementById('preset').value = 'accurate')");
 
     // The result region before generating: a blank frame, the baseline of the pixel check.

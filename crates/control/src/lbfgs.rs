@@ -22,7 +22,7 @@ use burn::tensor::TensorData;
 use serde::{Deserialize, Serialize};
 
 use crate::objective::{host, Objective, TermValues};
-use crate::stage::{met, ErrorTrace, Evaluated, Progress, StageReport};
+use crate::stage::{met, ErrorTrace, Evaluated, Progress, StageReport, Tick};
 use crate::OptimizationConfig;
 
 /// Limited-memory BFGS with a backtracking (Armijo) line search. The defaults were chosen on
@@ -203,6 +203,10 @@ impl Sample {
     }
 }
 
+fn terms_of(samples: &[Sample]) -> Vec<TermValues> {
+    samples.iter().map(|s| s.terms.clone()).collect()
+}
+
 /// Minimise the objective over `start` `[b, n, d]` by L-BFGS (`pass(x)` evaluates it and its
 /// gradient at `x`), `passes` decoder passes at most (the first evaluates the start). Each
 /// sample stops once it meets the tolerance, as with AdamW.
@@ -248,7 +252,7 @@ pub(crate) fn minimize_lbfgs(
     let mut traces = vec![ErrorTrace::default(); b];
     let record = |traces: &mut Vec<ErrorTrace>, samples: &[Sample]| traces.iter_mut().zip(samples).for_each(|(t, s)| t.push(&s.terms));
     record(&mut traces, &samples);
-    progress(1);
+    progress(Tick::after(1, &terms_of(&samples)));
     let mut used = 1;
     while used < passes && samples.iter().any(|s| !s.done) {
         let trial: Vec<f32> = samples.iter().flat_map(Sample::trial).collect();
@@ -258,9 +262,9 @@ pub(crate) fn minimize_lbfgs(
         }
         record(&mut traces, &samples);
         used += 1;
-        progress(1);
+        progress(Tick::after(1, &terms_of(&samples)));
     }
-    progress((passes - used) as u64);
+    progress(Tick::skipped((passes - used) as u64));
     let x: Vec<f32> = samples.iter().flat_map(|s| s.x.iter().copied()).collect();
     let report = StageReport {
         iterations: samples.iter().map(|s| s.passes).collect(),

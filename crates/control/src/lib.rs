@@ -36,4 +36,4 @@ pub use lbfgs::LbfgsSettings;
 pub use objective::{Objective, Sphere, TermValues, Weights};
 pub use optimize::{optimize_latent, LogitsOptimization};
 pub use polish::{polish_features, OWN_FRAME_SHARE, POSITION_CHANNELS, SMOOTHING_FRAMES};
-pub use stage::{ErrorTrace, Progress, StageReport, StepTrace};
+pub use stage::{ErrorTrace, Progress, StageReport, StepTrace, Tick};

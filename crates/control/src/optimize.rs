@@ -11,7 +11,7 @@ use maskcontrol_rvq::DifferentiableExpectation;
 
 use crate::lbfgs::minimize_lbfgs;
 use crate::objective::{host, Objective};
-use crate::stage::{met, ErrorTrace, Evaluated, Progress, StageReport, StepTrace};
+use crate::stage::{met, ErrorTrace, Evaluated, Progress, StageReport, StepTrace, Tick};
 use crate::{AdamSettings, OptimizationConfig};
 
 fn adamw(s: &AdamSettings) -> burn::optim::AdamW {
@@ -58,9 +58,11 @@ fn minimize<const D: usize>(
             done[k] |= met(terms, config.tolerance);
             traces[k].push(terms);
         }
+        let tick = Tick::after(1, &evaluated.terms);
         last_terms = Some(evaluated.terms);
         if done.iter().all(|d| *d) {
-            progress((iterations - it) as u64);
+            progress(tick);
+            progress(Tick::skipped((iterations - it - 1) as u64));
             break;
         }
         let (next, s) = optimizer.step(config.adam.lr, x.clone(), evaluated.gradient, state);
@@ -72,7 +74,7 @@ fn minimize<const D: usize>(
         for (k, r) in ran.iter_mut().enumerate() {
             *r += usize::from(!done[k]);
         }
-        progress(1);
+        progress(tick);
     }
     // The terms of what is returned: the loop's last evaluation holds them only when no
     // update followed it.
@@ -256,7 +258,7 @@ mod tests {
         let before = distance(joint(&des.joints(start.clone()), 0, 20, 0), goal);
         let config = OptimizationConfig { final_iters: 400, ..OptimizationConfig::preset(Preset::PaperMedium) };
         let mut calls = 0u64;
-        let (x, report) = optimize_latent(&des, start, &objective, &config, &mut |k| calls += k);
+        let (x, report) = optimize_latent(&des, start, &objective, &config, &mut |t: Tick| calls += t.iterations);
         let after = distance(joint(&des.joints(x), 0, 20, 0), goal);
         assert!(before > 0.1, "the target starts away from the motion ({before} m)");
         assert!(after <= 1e-3 + 1e-5, "reached within the 1 mm tolerance: {after} m (from {before} m)");
@@ -315,7 +317,7 @@ mod tests {
         let lbfgs = OptimizationConfig { lbfgs: Some(crate::LbfgsSettings::default()), ..adam };
         let (_, by_adam) = optimize_latent(&des, start.clone(), &objective, &adam, &mut |_| {});
         let mut calls = 0u64;
-        let (x, report) = optimize_latent(&des, start, &objective, &lbfgs, &mut |k| calls += k);
+        let (x, report) = optimize_latent(&des, start, &objective, &lbfgs, &mut |t: Tick| calls += t.iterations);
         let after = distance(joint(&des.joints(x), 0, 20, 0), goal);
         assert!(after <= 1e-3 + 1e-5, "L-BFGS reached {after} m");
         assert!((report.terms[0].worst_target_m - after as f64).abs() < 1e-4, "the report's terms are the returned latent's");

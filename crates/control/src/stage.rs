@@ -6,8 +6,34 @@ use serde::Serialize;
 
 use crate::objective::TermValues;
 
-/// Told how many iterations just ran (over the batch), for a progress bar.
-pub type Progress<'a> = &'a mut dyn FnMut(u64);
+/// Told after every optimisation iteration (a progress bar, a server's progress events).
+pub type Progress<'a> = &'a mut dyn FnMut(Tick);
+
+/// What just ran: how many iterations (over the batch; a stage that stops early reports its
+/// unused ones at once, so the counts add up to the plan), and the batch's target errors after
+/// them when the stage evaluated them.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Tick {
+    pub iterations: u64,
+    /// The mean over the batch of each sample's mean target error, and the worst target error
+    /// of the batch (m); `None` for iterations that did not run (the unused rest of a stage).
+    pub errors: Option<(f64, f64)>,
+}
+
+impl Tick {
+    /// `iterations` that ran, ending with `terms`.
+    pub fn after(iterations: u64, terms: &[TermValues]) -> Self {
+        let n = terms.len().max(1) as f64;
+        let mean = terms.iter().map(|t| t.mean_target_m).sum::<f64>() / n;
+        let worst = terms.iter().map(|t| t.worst_target_m).fold(0.0, f64::max);
+        Self { iterations, errors: Some((mean, worst)) }
+    }
+
+    /// `iterations` a stage skipped (it met the tolerance before its budget ran out).
+    pub fn skipped(iterations: u64) -> Self {
+        Self { iterations, errors: None }
+    }
+}
 
 /// What one optimisation stage did.
 #[derive(Clone, Debug, Default, Serialize)]

@@ -198,7 +198,7 @@ impl Generator {
         config: &GenerationConfig,
         regularize: bool,
         optimization: &OptimizationConfig,
-        progress: &mut dyn FnMut(u64),
+        progress: maskcontrol_control::Progress<'_>,
     ) -> Result<Vec<ControlledMotion>> {
         assert_eq!(requests.len(), controls.len(), "one control input per request");
         for (r, c) in requests.iter().zip(controls) {
@@ -306,7 +306,7 @@ impl Generator {
         raw: Tensor<3>,
         objective: &Objective,
         optimization: &OptimizationConfig,
-        progress: &mut dyn FnMut(u64),
+        progress: maskcontrol_control::Progress<'_>,
     ) -> Result<(Vec<(Features, Joints)>, Settled)> {
         let contacts = raw.clone().narrow(2, FOOT_CONTACTS.start, FOOT_CONTACTS.len());
         let body = &optimization.body;
@@ -335,7 +335,12 @@ impl Generator {
     /// The body stage ([`settle_body`]) on text-only motions `features` (the decoder's, as
     /// [`Generator::generate`] returns them): each one's features and joints, with no targets
     /// to keep (the floor always holds).
-    pub fn settle(&self, features: &[Features], body: &BodySettings, progress: &mut dyn FnMut(u64)) -> Result<Vec<(Features, Joints)>> {
+    pub fn settle(
+        &self,
+        features: &[Features],
+        body: &BodySettings,
+        progress: maskcontrol_control::Progress<'_>,
+    ) -> Result<Vec<(Features, Joints)>> {
         let mut out = Vec::with_capacity(features.len());
         for chunk in features.chunks(CHUNK) {
             let frames = chunk.iter().map(Features::len).max().unwrap_or(0).max(2);

@@ -189,7 +189,7 @@ impl Generator {
         config: &GenerationConfig,
         regularize: bool,
         optimization: &OptimizationConfig,
-        progress: &mut dyn FnMut(u64),
+        progress: maskcontrol_control::Progress<'_>,
     ) -> Result<Vec<LongMotion>> {
         let lengths = self.lengths();
         let plans: Vec<Vec<Range<usize>>> = requests.iter().map(|r| plan_windows(r.frames, &r.cuts(), &lengths, OVERLAP)).collect();

@@ -492,7 +492,7 @@ impl crate::Generator {
         config: &GenerationConfig,
         regularize: bool,
         optimization: &OptimizationConfig,
-        progress: &mut dyn FnMut(u64),
+        progress: maskcontrol_control::Progress<'_>,
     ) -> Result<Vec<TimelineMotion>> {
         let lengths = self.lengths();
         let spans: Vec<Vec<Range<usize>>> = requests.iter().map(|r| r.timeline.prompt_spans(r.pad)).collect();

@@ -444,7 +444,7 @@ pub fn run(
     regularize: bool,
     with_base: bool,
     evaluator: Option<&Evaluator>,
-    progress: &mut dyn FnMut(u64),
+    progress: maskcontrol_control::Progress<'_>,
 ) -> Result<Report> {
     let requests: Vec<Request> =
         cases.iter().enumerate().map(|(k, c)| Request { text: c.caption.clone(), frames: c.frames, seed: seed + k as u64 }).collect();

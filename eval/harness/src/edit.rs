@@ -56,7 +56,7 @@ pub fn edit_check(
     clips: usize,
     config: &GenerationConfig,
     optimization: &OptimizationConfig,
-    progress: &mut dyn FnMut(u64),
+    progress: maskcontrol_control::Progress<'_>,
 ) -> Result<EditReport> {
     let p999 = crate::timeline::train_speed_p999(dataset)?;
     let mut ids: Vec<String> = dataset.ids(split)?.into_iter().filter(|id| !id.starts_with('M')).collect();

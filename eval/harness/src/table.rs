@@ -332,7 +332,7 @@ pub fn evaluate(
                 settings.regularize,
                 settings.with_base,
                 evaluator,
-                &mut |n| observe(Event::Iterations(n)),
+                &mut |t| observe(Event::Iterations(t.iterations)),
             )?;
             let repeat = (settings.repeats > 1).then_some(r);
             let decoded_name = format!("{control_name}, no body stage");

@@ -277,7 +277,7 @@ pub fn run(
     seed: u64,
     config: &GenerationConfig,
     optimization: &OptimizationConfig,
-    progress: &mut dyn FnMut(u64),
+    progress: maskcontrol_control::Progress<'_>,
 ) -> Result<Report> {
     let bench = &benchmark.timelines;
     let crop_texts: Vec<&str> = bench.iter().flat_map(|t| t.tracks.iter().map(|x| x.text.as_str())).collect();
