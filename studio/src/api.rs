@@ -99,8 +99,8 @@ async fn submit(State(app): State<App>, body: Bytes) -> Response {
         Ok(r) => r,
         Err(refused) => return error(StatusCode::BAD_REQUEST, refused.0),
     };
-    let planned = app.engine.planned(&request);
-    match app.jobs.submit(request, planned) {
+    let plan = app.engine.plan(&request);
+    match app.jobs.submit(request, plan) {
         Ok(job) => {
             let location = HeaderValue::from_str(&format!("/api/jobs/{}", job.id)).expect("an id is hex");
             (StatusCode::ACCEPTED, [(header::LOCATION, location)], Json(job.snapshot())).into_response()

@@ -118,6 +118,32 @@ pub struct Summary {
     pub given_up: Vec<String>,
 }
 
+/// A request's optimisation budget: the per-step iterations come first, then the final
+/// latent's, the polish's and the body stage's (each stage counts its unused iterations when it
+/// stops early, so a count always falls in the right stage).
+#[derive(Clone, Copy, Debug)]
+pub struct Plan {
+    /// Unmasking steps.
+    pub steps: usize,
+    /// Iterations at most, over all stages.
+    pub planned: u64,
+    per_step: u64,
+    latent: u64,
+    polish: u64,
+}
+
+impl Plan {
+    /// The stage that `iterations` done so far are in.
+    pub fn stage(&self, iterations: u64) -> &'static str {
+        match iterations {
+            n if n < self.per_step => "unmasking",
+            n if n < self.latent => "final latent",
+            n if n < self.polish => "polish",
+            _ => "body",
+        }
+    }
+}
+
 /// The loaded models and the generation settings every job shares.
 pub struct Engine {
     generator: Generator,
@@ -139,9 +165,13 @@ impl Engine {
         self.generator.regularizer_joints().map(<[usize]>::to_vec).unwrap_or_default()
     }
 
-    /// Optimisation iterations a request runs at most (what `progress` counts up to).
-    pub fn planned(&self, request: &JobRequest) -> u64 {
-        request.optimization().planned_iterations(self.config.steps)
+    /// What a request will run: the iterations `progress` counts up to, stage by stage.
+    pub fn plan(&self, request: &JobRequest) -> Plan {
+        let c = request.optimization();
+        let per_step = (c.step_iters * self.config.steps) as u64;
+        let latent = per_step + c.final_iters as u64;
+        let polish = latent + c.polish_iters as u64;
+        Plan { steps: self.config.steps, planned: c.planned_iterations(self.config.steps), per_step, latent, polish }
     }
 
     /// Generate `request`; `progress` hears of every optimisation iteration (it may unwind to

@@ -18,7 +18,7 @@ use maskcontrol_control::Tick;
 use serde::Serialize;
 use tokio::sync::watch;
 
-use crate::engine::{Artifacts, Engine, JobRequest, Summary};
+use crate::engine::{Artifacts, Engine, JobRequest, Plan, Summary};
 
 /// How much the server takes on.
 #[derive(Clone, Copy, Debug)]
@@ -76,6 +76,9 @@ pub struct Snapshot {
     pub planned: u64,
     /// Where the generation is: "queued", "unmasking", "final latent", "polish", "body".
     pub stage: &'static str,
+    /// The unmasking step under way or last run, of `steps` (0 before the first).
+    pub step: usize,
+    pub steps: usize,
     /// Seconds since the job started running (0 while queued).
     pub seconds: f64,
     /// The target errors (m) after the last optimisation iteration so far: the mean over the
@@ -89,6 +92,7 @@ pub struct Snapshot {
 pub struct Job {
     pub id: String,
     pub request: JobRequest,
+    plan: Plan,
     cancel: AtomicBool,
     snapshot: watch::Sender<Snapshot>,
     artifacts: OnceLock<Artifacts>,
@@ -173,7 +177,7 @@ impl Jobs {
     }
 
     /// Queue a checked request; its id is the server's own (random, never the client's).
-    pub fn submit(&self, request: JobRequest, planned: u64) -> Result<Arc<Job>, Full> {
+    pub fn submit(&self, request: JobRequest, plan: Plan) -> Result<Arc<Job>, Full> {
         let mut inner = self.lock();
         self.evict(&mut inner);
         if inner.stopping {
@@ -197,7 +201,9 @@ impl Jobs {
             preset: request.preset.name(),
             seed: request.seed,
             iterations: 0,
-            planned,
+            planned: plan.planned,
+            step: 0,
+            steps: plan.steps,
             stage: "queued",
             seconds: 0.0,
             mean_error_m: None,
@@ -208,6 +214,7 @@ impl Jobs {
         let job = Arc::new(Job {
             id: id.clone(),
             request,
+            plan,
             cancel: AtomicBool::new(false),
             snapshot: watch::Sender::new(snapshot),
             artifacts: OnceLock::new(),
@@ -315,7 +322,6 @@ impl Jobs {
     fn run(&self, engine: &Engine, job: &Job) {
         let started = Instant::now();
         let deadline = started + self.limits.job_time;
-        let stage_of = stages(job);
         job.update(|s| {
             s.state = State::Running;
             s.stage = "unmasking";
@@ -325,10 +331,13 @@ impl Jobs {
             done += tick.iterations;
             job.update(|s| {
                 s.iterations = done;
-                s.stage = stage_of(done);
+                s.stage = job.plan.stage(done);
                 s.seconds = started.elapsed().as_secs_f64();
                 if let Some((mean, worst)) = tick.errors {
                     (s.mean_error_m, s.worst_error_m) = (Some(mean), Some(worst));
+                }
+                if let Some((step, _)) = tick.unmasking {
+                    s.step = step + 1;
                 }
             });
             if job.cancel.load(Ordering::SeqCst) {
@@ -373,23 +382,6 @@ impl Jobs {
         inner.recent_seconds = 0.8 * inner.recent_seconds + 0.2 * seconds;
         inner.finished.push_back((job.id.clone(), Instant::now()));
         self.evict(&mut inner);
-    }
-}
-
-/// The stage an iteration count falls in: the per-step iterations come first, then the final
-/// latent's, the polish's and the body stage's (each stage counts its unused iterations when it
-/// stops early, so the count always lands in the right stage).
-fn stages(job: &Job) -> impl Fn(u64) -> &'static str {
-    let c = job.request.optimization();
-    let steps = maskcontrol_mmm::generate::GenerationConfig::default().steps as u64;
-    let per_step = c.step_iters as u64 * steps;
-    let latent = per_step + c.final_iters as u64;
-    let polish = latent + c.polish_iters as u64;
-    move |n| match n {
-        _ if n < per_step => "unmasking",
-        _ if n < latent => "final latent",
-        _ if n < polish => "polish",
-        _ => "body",
     }
 }
 

@@ -20,7 +20,7 @@ fn a_job_end_to_end_with_events_report_and_files() {
 
     // The events: progress snapshots with rising iteration counts, then one `end`.
     let events = agent.get(&format!("{base}/api/jobs/{id}/events")).call().unwrap();
-    let (mut kinds, mut iterations, mut worst, mut end) = (vec![], vec![], vec![], None);
+    let (mut kinds, mut iterations, mut worst, mut steps, mut end) = (vec![], vec![], vec![], vec![], None);
     let mut current = String::new();
     for line in BufReader::new(events.into_body().into_reader()).lines() {
         let line = line.unwrap();
@@ -30,6 +30,7 @@ fn a_job_end_to_end_with_events_report_and_files() {
             let snapshot: serde_json::Value = serde_json::from_str(data).unwrap();
             iterations.push(snapshot["iterations"].as_u64().unwrap());
             worst.extend(snapshot["worst_error_m"].as_f64());
+            steps.push(snapshot["step"].as_u64().unwrap());
             kinds.push(current.clone());
             if current == "end" {
                 end = Some(snapshot);
@@ -41,6 +42,8 @@ fn a_job_end_to_end_with_events_report_and_files() {
     assert_eq!(end["state"], "done", "{end}");
     assert!(kinds.iter().filter(|k| *k == "progress").count() >= 2, "progress events: {kinds:?}");
     assert!(iterations.windows(2).all(|w| w[0] <= w[1]) && iterations.last() > iterations.first(), "{iterations:?}");
+    // The unmasking steps count up to the sampler's 10 (events in between may coalesce).
+    assert!(steps.windows(2).all(|w| w[0] <= w[1]) && steps.last() == Some(&10), "{steps:?}");
     // The errors so far fall as the optimisation runs, to the report's.
     assert!(worst.len() >= 2 && worst[0] > 2.0 * worst[worst.len() - 1], "worst target error along the events: {worst:?}");
 

@@ -147,6 +147,7 @@ impl LogitsOptimization<'_> {
 
 impl StepHook for LogitsOptimization<'_> {
     fn on_step(&mut self, state: &StepState, logits: Tensor<3>) -> Tensor<3> {
+        (self.progress)(Tick::unmasking(state.step, state.steps));
         if self.config.step_iters == 0 {
             self.observe(state, &logits);
             return logits;

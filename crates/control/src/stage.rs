@@ -18,6 +18,8 @@ pub struct Tick {
     /// The mean over the batch of each sample's mean target error, and the worst target error
     /// of the batch (m); `None` for iterations that did not run (the unused rest of a stage).
     pub errors: Option<(f64, f64)>,
+    /// `(step, steps)` when an unmasking step begins (with no iterations).
+    pub unmasking: Option<(usize, usize)>,
 }
 
 impl Tick {
@@ -26,12 +28,17 @@ impl Tick {
         let n = terms.len().max(1) as f64;
         let mean = terms.iter().map(|t| t.mean_target_m).sum::<f64>() / n;
         let worst = terms.iter().map(|t| t.worst_target_m).fold(0.0, f64::max);
-        Self { iterations, errors: Some((mean, worst)) }
+        Self { iterations, errors: Some((mean, worst)), unmasking: None }
     }
 
     /// `iterations` a stage skipped (it met the tolerance before its budget ran out).
     pub fn skipped(iterations: u64) -> Self {
-        Self { iterations, errors: None }
+        Self { iterations, errors: None, unmasking: None }
+    }
+
+    /// Unmasking step `step` (from 0) of `steps` begins.
+    pub fn unmasking(step: usize, steps: usize) -> Self {
+        Self { iterations: 0, errors: None, unmasking: Some((step, steps)) }
     }
 }
 
