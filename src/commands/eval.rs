@@ -130,6 +130,9 @@ pub enum Eval {
         /// Pad frames on either side of a change of prompt.
         #[arg(long, default_value_t = maskcontrol_pipeline::timeline::PAD_FRAMES)]
         pad_frames: usize,
+        /// The joints that carry each body part (as `generate --pins`).
+        #[arg(long, value_enum, default_value_t = crate::commands::generate::PinsArg::Key)]
+        pins: crate::commands::generate::PinsArg,
         /// Seed of the first timeline's motions.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -227,8 +230,21 @@ pub fn run(cmd: Eval, backend: Option<Backend>) -> Result<()> {
             edit_check(io, split, clips, sampler.config()?, optimization.config()?, backend)
         }
         Eval::TimelineCheck { motion, data, pad_frames, json } => timeline_check(&motion, &data, pad_frames, json.as_deref()),
-        Eval::Timeline { io, benchmark, write_benchmark, timelines, split, limit, pad_frames, seed, markdown, sampler, optimization } => {
-            let t = TimelineEval { benchmark, write_benchmark, timelines, split, limit, pad_frames, seed, markdown };
+        Eval::Timeline {
+            io,
+            benchmark,
+            write_benchmark,
+            timelines,
+            split,
+            limit,
+            pad_frames,
+            pins,
+            seed,
+            markdown,
+            sampler,
+            optimization,
+        } => {
+            let t = TimelineEval { benchmark, write_benchmark, timelines, split, limit, pad_frames, pins: pins.into(), seed, markdown };
             timeline(io, t, sampler.config()?, optimization.config()?, backend)
         }
         Eval::TextMotion { io, split } => text_motion(io, split, backend),
@@ -508,6 +524,7 @@ struct TimelineEval {
     split: Split,
     limit: Option<usize>,
     pad_frames: usize,
+    pins: maskcontrol_pipeline::timeline::Pins,
     seed: u64,
     markdown: Option<PathBuf>,
 }
@@ -554,6 +571,7 @@ fn timeline(
         &benchmark,
         &t.benchmark.display().to_string(),
         t.pad_frames,
+        t.pins,
         t.seed,
         &config,
         &optimization,

@@ -46,6 +46,11 @@ pub struct GenerateArgs {
     /// With --timeline: pad frames on either side of a change of prompt.
     #[arg(long, default_value_t = maskcontrol_pipeline::timeline::PAD_FRAMES, requires = "timeline")]
     pub(crate) pad_frames: usize,
+    /// With --timeline: the joints whose targets carry each body part in the final pass: key
+    /// (MaskControl's: elbows and wrists, pelvis, knees and feet, head, upper spine; the others
+    /// follow) or all of the part's joints.
+    #[arg(long, value_enum, default_value_t = PinsArg::Key, requires = "timeline")]
+    pub(crate) pins: PinsArg,
     /// A file of `caption#length` lines (a batch of prompts).
     #[arg(long, conflicts_with = "control")]
     pub(crate) prompts: Option<PathBuf>,
@@ -92,6 +97,21 @@ pub struct GenerateArgs {
 pub enum PadArg {
     None,
     Merge,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PinsArg {
+    Key,
+    All,
+}
+
+impl From<PinsArg> for maskcontrol_pipeline::timeline::Pins {
+    fn from(p: PinsArg) -> Self {
+        match p {
+            PinsArg::Key => Self::Key,
+            PinsArg::All => Self::All,
+        }
+    }
 }
 
 fn read_prompts(path: &Path) -> Result<Vec<(String, usize)>> {

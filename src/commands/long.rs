@@ -54,7 +54,14 @@ pub fn run(a: &GenerateArgs, control: Option<ControlInput>, length: usize, backe
             let mode = if a.pad == PadArg::Merge { Pad::Merge } else { Pad::None };
             let requests: Vec<TimelineRequest> = seeds
                 .iter()
-                .map(|s| TimelineRequest { timeline: t.clone(), control: control.clone(), seed: *s, pad: a.pad_frames, mode })
+                .map(|s| TimelineRequest {
+                    timeline: t.clone(),
+                    control: control.clone(),
+                    seed: *s,
+                    pad: a.pad_frames,
+                    mode,
+                    pins: a.pins.into(),
+                })
                 .collect();
             let bar = super::progress_bar(windows * per_window * 2, "optimisation iterations");
             let out = generator.generate_timelines(&requests, &config, !a.no_regularizer, &optimization, &mut |t| bar.inc(t.iterations))?;

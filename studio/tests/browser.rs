@@ -5,6 +5,7 @@
 
 mod common;
 
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -70,10 +71,8 @@ fn picture_statistics(png_bytes: &[u8]) -> (f64, usize) {
     ((total - background) as f64 / total as f64, counts.len())
 }
 
-#[test]
-fn draw_a_path_generate_and_see_the_motion() {
-    let server = server(limits(1, 4, 300));
-    let url = format!("http://{}/", server.addr);
+/// Chromium on the studio's page, once the page has asked the server for its joints and presets.
+fn open(server: &maskcontrol_studio::Server) -> (Browser, Arc<Tab>) {
     let options = LaunchOptions::default_builder()
         .path(Some(chromium()))
         .window_size(Some((1400, 1000)))
@@ -85,8 +84,57 @@ fn draw_a_path_generate_and_see_the_motion() {
     let browser = Browser::new(options).expect("Chromium starts");
     let tab = browser.new_tab().unwrap();
     tab.set_default_timeout(Duration::from_secs(30));
-    tab.navigate_to(&url).unwrap().wait_until_navigated().unwrap();
+    tab.navigate_to(&format!("http://{}/", server.addr)).unwrap().wait_until_navigated().unwrap();
     tab.wait_for_element("#preset option").unwrap();
+    (browser, tab)
+}
+
+/// Wait until the status line says `needle`.
+fn status_says(tab: &Tab, needle: &str) -> String {
+    let start = Instant::now();
+    loop {
+        let status = eval(tab, "document.getElementById('status').textContent").as_str().unwrap_or_default().to_string();
+        if status.contains(needle) {
+            return status;
+        }
+        assert!(start.elapsed() < Duration::from_secs(30), "the status never said {needle:?}: {status:?}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn a_control_file_and_a_bvh_file_become_targets_on_the_page() {
+    let server = server(limits(1, 4, 300));
+    let (_browser, tab) = open(&server);
+    let repo = maskcontrol_pipeline::home::home();
+    // The README's circle: its text, length and 14 pelvis targets.
+    let circle = repo.join("examples/control/walk-circle.json");
+    tab.find_element("#load").unwrap().set_input_files(&[circle.to_str().unwrap()]).unwrap();
+    status_says(&tab, "loaded walk-circle.json");
+    assert_eq!(
+        eval(&tab, "[state.path.length, length(), document.getElementById('text').value]"),
+        serde_json::json!([14, 196, "a person walks in a circle"])
+    );
+    // A CMU take's pelvis path: 8 targets over its 119 frames, cut to 116 (a multiple of 4).
+    eval(&tab, "document.getElementById('bvh-preset').value = 'cmu'");
+    let take = repo.join("tests/data/cmu/01_01-6s.bvh");
+    tab.find_element("#bvh").unwrap().set_input_files(&[take.to_str().unwrap()]).unwrap();
+    status_says(&tab, "8 targets on pelvis");
+    assert_eq!(eval(&tab, "[state.path.length, length(), state.path[7].frame]"), serde_json::json!([8, 116, 115]));
+    let forward = eval(&tab, "state.path[7].position[2]").as_f64().unwrap();
+    assert!(forward > 1.5, "the take's pelvis ends {forward} m ahead");
+    // The wrong joint map is said on the page.
+    eval(&tab, "document.getElementById('bvh-preset').value = 'bandai-namco'");
+    tab.find_element("#bvh").unwrap().set_input_files(&[take.to_str().unwrap()]).unwrap();
+    let said = status_says(&tab, "lacks");
+    assert!(said.starts_with("01_01-6s.bvh"), "{said}");
+    server.stop().unwrap();
+}
+
+#[test]
+fn draw_a_path_generate_and_see_the_motion() {
+    let server = server(limits(1, 4, 300));
+    let (_browser, tab) = open(&server);
 
     // A curved pelvis path drawn with the mouse: press, 30 moves, release.
     let (left, top, width, height) = rect(&tab, "#floor");

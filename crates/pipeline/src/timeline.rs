@@ -143,6 +143,26 @@ pub enum Pad {
     Merge,
 }
 
+/// Which of a body part's joints carry it in step 3.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Pins {
+    /// [`BodyPart::controlled`]: MaskControl's STMC joints (elbows and wrists, the pelvis, knees
+    /// and feet, the head, the upper spine); the others follow.
+    #[default]
+    Key,
+    /// Every joint of the part ([`BodyPart::joints`]).
+    All,
+}
+
+impl Pins {
+    pub fn joints(self, part: BodyPart) -> &'static [usize] {
+        match self {
+            Pins::Key => part.controlled(),
+            Pins::All => part.joints(),
+        }
+    }
+}
+
 /// Which track moves a body part over a stretch of frames.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Assignment {
@@ -363,14 +383,14 @@ impl Timeline {
     /// `composite` puts them; with [`Pad::None`], none within `pad` frames on either side of a
     /// change of prompt on that part (the composite there is the neighbours' cross-fade with
     /// [`Pad::Merge`], and kept).
-    pub fn targets(&self, composite: &Joints, pad: usize, mode: Pad) -> ControlInput {
+    pub fn targets(&self, composite: &Joints, pad: usize, mode: Pad, pins: Pins) -> ControlInput {
         let mut targets = Vec::new();
         for (part, list) in self.assign() {
             for frame in 0..self.length.min(composite.len()) {
                 if mode == Pad::None && Self::in_pad(&list, frame, pad) {
                     continue;
                 }
-                for &joint in part.controlled() {
+                for &joint in pins.joints(part) {
                     targets.push(Target { frame, joint, position: composite.frames[frame][joint].map(|v| v as f32) });
                 }
             }
@@ -450,6 +470,8 @@ pub struct TimelineRequest {
     /// Frames on either side of a change of prompt, and what happens there.
     pub pad: usize,
     pub mode: Pad,
+    /// The joints that carry each part.
+    pub pins: Pins,
 }
 
 /// What a timeline gave: the motion (step 3), the stitched motion of step 2 it was steered
@@ -539,7 +561,7 @@ impl crate::Generator {
         for (k, r) in requests.iter().enumerate() {
             let own: Vec<Features> = (0..r.timeline.tracks.len()).map(|i| prompts[&(k, i)].clone()).collect();
             let composite = compose(&r.timeline, &own, &spans[k], r.pad, r.mode);
-            let control = r.timeline.targets(&composite, r.pad, r.mode);
+            let control = r.timeline.targets(&composite, r.pad, r.mode, r.pins);
             let control = match &r.control {
                 Some(file) => with_control(control, file),
                 None => control,
@@ -721,13 +743,13 @@ mod tests {
         let t = parse(WALK_AND_WAVE).unwrap();
         let prompts = vec![tagged(0, 400), tagged(1, 140)];
         let spans = t.prompt_spans(5);
-        let none = t.targets(&compose(&t, &prompts, &spans, 5, Pad::None), 5, Pad::None);
+        let none = t.targets(&compose(&t, &prompts, &spans, 5, Pad::None), 5, Pad::None, Pins::Key);
         let on = |c: &ControlInput, frame: usize, joint: usize| c.targets.iter().any(|x| x.frame == frame && x.joint == joint);
         assert!(on(&none, 74, 21) && !on(&none, 75, 21) && !on(&none, 84, 21) && on(&none, 85, 21));
         assert!(on(&none, 80, 20), "the left arm does not change there");
         assert!(!on(&none, 80, 12), "the neck is not a controlled joint");
         let merged = compose(&t, &prompts, &spans, 5, Pad::Merge);
-        let merge = t.targets(&merged, 5, Pad::Merge);
+        let merge = t.targets(&merged, 5, Pad::Merge, Pins::Key);
         assert_eq!(merge.targets.len(), none.targets.len() + 2 * 10 * 2, "two changes, ten pad frames, two joints");
         // The right wrist's offset goes from the walk's 21 - 9 to the wave's 2 * (21 - 9) across the pad.
         let x = |frame: usize| merged.frames[frame][21][0] - merged.frames[frame][9][0];

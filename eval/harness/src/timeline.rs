@@ -24,7 +24,7 @@ use maskcontrol_metrics::text_motion::{fid, r_precision};
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::{features_in_place, Features, Joints, Pose, NUM_JOINTS};
 use maskcontrol_pipeline::long::{LongRequest, Placement, Segment};
-use maskcontrol_pipeline::timeline::{BodyPart, Pad, Timeline, TimelineRequest, Track};
+use maskcontrol_pipeline::timeline::{BodyPart, Pad, Pins, Timeline, TimelineRequest, Track};
 use maskcontrol_pipeline::{Generator, PipelineError, Result};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -230,6 +230,8 @@ pub struct Report {
     pub benchmark: String,
     pub timelines: usize,
     pub pad_frames: usize,
+    /// The joints that carried each part ("key" or "all").
+    pub pins: &'static str,
     pub preset: &'static str,
     pub seed: u64,
     pub rows: Vec<Row>,
@@ -274,6 +276,7 @@ pub fn run(
     benchmark: &Benchmark,
     name: &str,
     pad_frames: usize,
+    pins: Pins,
     seed: u64,
     config: &GenerationConfig,
     optimization: &OptimizationConfig,
@@ -312,7 +315,14 @@ pub fn run(
         let requests: Vec<TimelineRequest> = bench
             .iter()
             .enumerate()
-            .map(|(k, t)| TimelineRequest { timeline: t.timeline(), control: None, seed: seed + 1000 * k as u64, pad: pad_frames, mode })
+            .map(|(k, t)| TimelineRequest {
+                timeline: t.timeline(),
+                control: None,
+                seed: seed + 1000 * k as u64,
+                pad: pad_frames,
+                mode,
+                pins,
+            })
             .collect();
         let clock = std::time::Instant::now();
         let out = generator.generate_timelines(&requests, config, true, optimization, &mut *progress)?;
@@ -336,7 +346,11 @@ pub fn run(
     let out = generator.generate_long(&joined, config, true, optimization, &mut *progress)?;
     let seconds = clock.elapsed().as_secs_f64() / bench.len() as f64;
     rows.push(measure("one text joining the prompts", &out.into_iter().map(|m| m.joints).collect::<Vec<_>>(), seconds)?);
-    Ok(Report { benchmark: name.into(), timelines: bench.len(), pad_frames, preset: optimization.preset.name(), seed, rows })
+    let pins = match pins {
+        Pins::Key => "key",
+        Pins::All => "all",
+    };
+    Ok(Report { benchmark: name.into(), timelines: bench.len(), pad_frames, pins, preset: optimization.preset.name(), seed, rows })
 }
 
 /// The report's Markdown table.
