@@ -131,7 +131,7 @@ pub enum Eval {
         #[arg(long, default_value_t = maskcontrol_pipeline::timeline::PAD_FRAMES)]
         pad_frames: usize,
         /// The joints that carry each body part (as `generate --pins`).
-        #[arg(long, value_enum, default_value_t = crate::commands::generate::PinsArg::Key)]
+        #[arg(long, value_enum, default_value_t = crate::commands::generate::PinsArg::All)]
         pins: crate::commands::generate::PinsArg,
         /// Seed of the first timeline's motions.
         #[arg(long, default_value_t = 0)]

@@ -46,10 +46,10 @@ pub struct GenerateArgs {
     /// With --timeline: pad frames on either side of a change of prompt.
     #[arg(long, default_value_t = maskcontrol_pipeline::timeline::PAD_FRAMES, requires = "timeline")]
     pub(crate) pad_frames: usize,
-    /// With --timeline: the joints whose targets carry each body part in the final pass: key
-    /// (MaskControl's: elbows and wrists, pelvis, knees and feet, head, upper spine; the others
-    /// follow) or all of the part's joints.
-    #[arg(long, value_enum, default_value_t = PinsArg::Key, requires = "timeline")]
+    /// With --timeline: the joints whose targets carry each body part in the final pass: all
+    /// of the part's joints (chosen on the val timelines), or key (MaskControl's: elbows and
+    /// wrists, pelvis, knees and feet, head, upper spine; the others follow).
+    #[arg(long, value_enum, default_value_t = PinsArg::All, requires = "timeline")]
     pub(crate) pins: PinsArg,
     /// A file of `caption#length` lines (a batch of prompts).
     #[arg(long, conflicts_with = "control")]

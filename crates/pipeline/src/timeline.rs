@@ -143,14 +143,16 @@ pub enum Pad {
     Merge,
 }
 
-/// Which of a body part's joints carry it in step 3.
+/// Which of a body part's joints carry it in step 3. Every joint by default: on the 24 val
+/// timelines it gave the merge pad R@3 53.1 against 46.9, transitions 1.29 against 1.44 cm and
+/// FID 0.589 against 0.624 (docs/results/timelines.md, "The pinned joints on val").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Pins {
     /// [`BodyPart::controlled`]: MaskControl's STMC joints (elbows and wrists, the pelvis, knees
     /// and feet, the head, the upper spine); the others follow.
-    #[default]
     Key,
     /// Every joint of the part ([`BodyPart::joints`]).
+    #[default]
     All,
 }
 
