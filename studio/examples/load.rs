@@ -5,13 +5,15 @@
 //!
 //! `cargo run -p maskcontrol-studio --example load -- [--clients 8] [--jobs 24] [--workers N] [PRESET ...]`
 
-use std::io::Read;
+// The tests' server and client: the committed model on a free loopback port.
+#[path = "../tests/common/mod.rs"]
+mod common;
+
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
-use burn::prelude::Device;
-use maskcontrol_pipeline::{home, Generator};
-use maskcontrol_studio::{Engine, Limits, Server};
+use common::{agent, get, limits, peak_rss_kb, post, server};
+use maskcontrol_studio::Limits;
 
 /// A 120-frame walk along a curve with the right wrist pinned: the browser test's request.
 fn request(preset: &str, seed: usize) -> String {
@@ -30,44 +32,27 @@ fn request(preset: &str, seed: usize) -> String {
     .to_string()
 }
 
-fn peak_rss_mb() -> f64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    let kb: f64 = status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-        .unwrap_or(0.0);
-    kb / 1024.0
-}
-
-fn json(r: ureq::http::Response<ureq::Body>) -> (u16, Option<u64>, serde_json::Value) {
-    let status = r.status().as_u16();
-    let retry = r.headers().get("retry-after").and_then(|v| v.to_str().ok()?.parse().ok());
-    let mut body = String::new();
-    r.into_body().into_reader().read_to_string(&mut body).unwrap();
-    (status, retry, serde_json::from_str(&body).unwrap_or_default())
-}
-
 /// One client: submit, wait for done, repeat while jobs are left; each job's latency in seconds.
 fn client(base: &str, preset: &str, left: &AtomicUsize, first_seed: usize) -> (Vec<f64>, usize) {
-    let agent: ureq::Agent = ureq::Agent::config_builder().http_status_as_error(false).build().into();
+    let agent = agent();
     let (mut latencies, mut turned_away) = (vec![], 0);
     while left.fetch_update(Ordering::SeqCst, Ordering::SeqCst, |n| n.checked_sub(1)).is_ok() {
         let start = Instant::now();
         let id = loop {
             let body = request(preset, first_seed + latencies.len());
-            let (status, retry, answer) = json(agent.post(&format!("{base}/api/jobs")).send(body.as_bytes()).unwrap());
-            match status {
-                202 => break answer["id"].as_str().unwrap().to_string(),
+            let answer = post(&agent, &format!("{base}/api/jobs"), body.as_bytes());
+            match answer.status {
+                202 => break answer.json()["id"].as_str().unwrap().to_string(),
                 429 => {
                     turned_away += 1;
-                    std::thread::sleep(Duration::from_secs(retry.unwrap_or(1)).min(Duration::from_secs(2)));
+                    let retry = answer.retry_after.and_then(|s| s.parse().ok()).unwrap_or(1);
+                    std::thread::sleep(Duration::from_secs(retry).min(Duration::from_secs(2)));
                 }
-                _ => panic!("{status}: {answer}"),
+                status => panic!("{status}: {}", String::from_utf8_lossy(&answer.body)),
             }
         };
         loop {
-            let (_, _, job) = json(agent.get(&format!("{base}/api/jobs/{id}")).call().unwrap());
+            let job = get(&agent, &format!("{base}/api/jobs/{id}")).json();
             match job["state"].as_str() {
                 Some("done") => break,
                 Some("queued" | "running") => std::thread::sleep(Duration::from_millis(50)),
@@ -98,9 +83,7 @@ fn main() {
     if presets.is_empty() {
         presets = vec!["off".into(), "fast".into(), "accurate".into()];
     }
-    let generator = Generator::load(&home::default_model(), &home::default_text_encoder(), &Device::flex()).expect("models/cpu loads");
-    let limits = Limits { workers, queue: 16, ..Limits::default() };
-    let server = Server::start(Engine::new(generator), "cpu".into(), limits, "127.0.0.1:0".parse().unwrap()).unwrap();
+    let server = server(limits(workers, 16, Limits::default().job_time.as_secs()));
     let base = format!("http://{}", server.addr);
     println!("| Preset | Clients | Workers | Jobs | Jobs per minute | Latency p50 / p95 (s) | 429s | Peak RSS |");
     println!("|---|---|---|---|---|---|---|---|");
@@ -128,7 +111,7 @@ fn main() {
             latencies.len() as f64 / minutes,
             quantile(&latencies, 0.5),
             quantile(&latencies, 0.95),
-            peak_rss_mb()
+            peak_rss_kb() as f64 / 1024.0
         );
     }
     server.stop().unwrap();

@@ -62,6 +62,19 @@ impl State {
     }
 }
 
+impl Snapshot {
+    /// The job ended in `state`; a finished job's stage is its state's name.
+    fn end(&mut self, state: State) {
+        self.state = state;
+        self.stage = match state {
+            State::Done => "done",
+            State::Cancelled => "cancelled",
+            State::TimedOut => "timed out",
+            _ => "failed",
+        };
+    }
+}
+
 /// What a job is doing, as `GET /api/jobs/{id}` and its events say.
 #[derive(Clone, Debug, Serialize)]
 pub struct Snapshot {
@@ -243,10 +256,7 @@ impl Jobs {
         job.cancel.store(true, Ordering::SeqCst);
         if let Some(k) = inner.queue.iter().position(|j| j.id == id) {
             inner.queue.remove(k);
-            job.update(|s| {
-                s.state = State::Cancelled;
-                s.stage = "cancelled";
-            });
+            job.update(|s| s.end(State::Cancelled));
             inner.finished.push_back((job.id.clone(), Instant::now()));
         }
         Some(job.snapshot())
@@ -292,10 +302,7 @@ impl Jobs {
         let mut inner = self.lock();
         inner.stopping = true;
         for job in std::mem::take(&mut inner.queue) {
-            job.update(|s| {
-                s.state = State::Cancelled;
-                s.stage = "cancelled";
-            });
+            job.update(|s| s.end(State::Cancelled));
         }
         for job in inner.jobs.values() {
             job.cancel.store(true, Ordering::SeqCst);
@@ -367,13 +374,7 @@ impl Jobs {
             },
         };
         job.update(|s| {
-            s.state = state;
-            s.stage = match state {
-                State::Done => "done",
-                State::Cancelled => "cancelled",
-                State::TimedOut => "timed out",
-                _ => "failed",
-            };
+            s.end(state);
             s.error = error;
             s.seconds = seconds;
         });

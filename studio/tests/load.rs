@@ -8,12 +8,6 @@ use std::time::{Duration, Instant};
 
 use common::*;
 
-/// This process's peak resident memory (kB), the server's included (it runs in-process).
-fn peak_rss_kb() -> u64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
-    status.lines().find_map(|l| l.strip_prefix("VmHWM:")).and_then(|v| v.trim().trim_end_matches(" kB").trim().parse().ok()).unwrap_or(0)
-}
-
 #[test]
 fn fifty_clients_at_once_then_ten_thousand_malformed_bodies() {
     let server = server(limits(2, 8, 120));

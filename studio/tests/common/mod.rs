@@ -85,3 +85,9 @@ pub fn wait(agent: &ureq::Agent, base: &str, id: &str, limit: Duration) -> serde
         std::thread::sleep(Duration::from_millis(100));
     }
 }
+
+/// This process's peak resident memory (kB), the server's included (it runs in-process).
+pub fn peak_rss_kb() -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status.lines().find_map(|l| l.strip_prefix("VmHWM:")).and_then(|v| v.trim().trim_end_matches(" kB").trim().parse().ok()).unwrap_or(0)
+}
