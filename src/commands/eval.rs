@@ -133,6 +133,9 @@ pub enum Eval {
         /// The joints that carry each body part (as `generate --pins`).
         #[arg(long, value_enum, default_value_t = crate::commands::generate::PinsArg::All)]
         pins: crate::commands::generate::PinsArg,
+        /// The final pass's text (as `generate --final-text`).
+        #[arg(long, value_enum, default_value_t = crate::commands::generate::FinalTextArg::Blank)]
+        final_text: crate::commands::generate::FinalTextArg,
         /// Seed of the first timeline's motions.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -239,12 +242,14 @@ pub fn run(cmd: Eval, backend: Option<Backend>) -> Result<()> {
             limit,
             pad_frames,
             pins,
+            final_text,
             seed,
             markdown,
             sampler,
             optimization,
         } => {
-            let t = TimelineEval { benchmark, write_benchmark, timelines, split, limit, pad_frames, pins: pins.into(), seed, markdown };
+            let settings = maskcontrol_harness::timeline::Settings { pad_frames, pins: pins.into(), final_text: final_text.into(), seed };
+            let t = TimelineEval { benchmark, write_benchmark, timelines, split, limit, settings, markdown };
             timeline(io, t, sampler.config()?, optimization.config()?, backend)
         }
         Eval::TextMotion { io, split } => text_motion(io, split, backend),
@@ -523,9 +528,7 @@ struct TimelineEval {
     timelines: usize,
     split: Split,
     limit: Option<usize>,
-    pad_frames: usize,
-    pins: maskcontrol_pipeline::timeline::Pins,
-    seed: u64,
+    settings: maskcontrol_harness::timeline::Settings,
     markdown: Option<PathBuf>,
 }
 
@@ -570,9 +573,7 @@ fn timeline(
         &dataset,
         &benchmark,
         &t.benchmark.display().to_string(),
-        t.pad_frames,
-        t.pins,
-        t.seed,
+        t.settings,
         &config,
         &optimization,
         &mut |t| bar.inc(t.iterations),

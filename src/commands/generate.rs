@@ -51,6 +51,10 @@ pub struct GenerateArgs {
     /// wrists, pelvis, knees and feet, head, upper spine; the others follow).
     #[arg(long, value_enum, default_value_t = PinsArg::All, requires = "timeline")]
     pub(crate) pins: PinsArg,
+    /// With --timeline: the final pass's text: blank (the paper's: the targets alone steer) or
+    /// joined (every prompt, in the order they start, joined with "and").
+    #[arg(long, value_enum, default_value_t = FinalTextArg::Blank, requires = "timeline")]
+    pub(crate) final_text: FinalTextArg,
     /// A file of `caption#length` lines (a batch of prompts).
     #[arg(long, conflicts_with = "control")]
     pub(crate) prompts: Option<PathBuf>,
@@ -110,6 +114,21 @@ impl From<PinsArg> for maskcontrol_pipeline::timeline::Pins {
         match p {
             PinsArg::Key => Self::Key,
             PinsArg::All => Self::All,
+        }
+    }
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FinalTextArg {
+    Blank,
+    Joined,
+}
+
+impl From<FinalTextArg> for maskcontrol_pipeline::timeline::FinalText {
+    fn from(t: FinalTextArg) -> Self {
+        match t {
+            FinalTextArg::Blank => Self::Blank,
+            FinalTextArg::Joined => Self::Joined,
         }
     }
 }

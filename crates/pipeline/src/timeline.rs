@@ -33,6 +33,7 @@ use std::collections::BTreeMap;
 use std::ops::Range;
 
 use maskcontrol_motion::features::{FEATURE_DIM, RIC};
+use maskcontrol_motion::retarget::with_bone_lengths;
 use maskcontrol_motion::{recover_from_ric, Features, Joints};
 use serde::Deserialize;
 
@@ -40,7 +41,7 @@ use maskcontrol_control::OptimizationConfig;
 use maskcontrol_mmm::generate::GenerationConfig;
 
 use crate::control_file::{check_version, ControlInput, Target};
-use crate::long::{LongMotion, LongRequest, Segment};
+use crate::long::{median_bone_lengths, LongMotion, LongRequest, Segment};
 use crate::{PipelineError, Request, Result};
 
 pub const TIMELINE_VERSION: u32 = 1;
@@ -163,6 +164,16 @@ impl Pins {
             Pins::All => part.joints(),
         }
     }
+}
+
+/// The text the final pass (step 3) is generated under.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum FinalText {
+    /// None: the targets alone steer (the paper's blank canvas).
+    #[default]
+    Blank,
+    /// Every prompt, in the order they start, joined ([`Timeline::joined_text`]).
+    Joined,
 }
 
 /// Which track moves a body part over a stretch of frames.
@@ -344,6 +355,13 @@ impl Timeline {
         out
     }
 
+    /// The prompts in the order they start, joined with "and" (one text for the whole timeline).
+    pub fn joined_text(&self) -> String {
+        let mut t: Vec<&Track> = self.tracks.iter().collect();
+        t.sort_by_key(|t| t.start);
+        t.iter().map(|t| t.text.trim_end_matches('.')).collect::<Vec<_>>().join(" and ")
+    }
+
     /// The frames each prompt is generated over in step 1: its span widened by `pad` frames on
     /// both sides (within the motion), so that its motion reaches into the pads around it.
     pub fn prompt_spans(&self, pad: usize) -> Vec<Range<usize>> {
@@ -463,6 +481,15 @@ pub fn compose(timeline: &Timeline, prompts: &[Features], spans: &[Range<usize>]
     recover_from_ric(&features)
 }
 
+/// The stitched motion on one rigid skeleton: every bone at its median length over the motion,
+/// in its own direction. Why: the stitching keeps each part's own track's bones, and the merge
+/// pad's cross-fade of positions shortens a limb mid-way (a bent and a straight arm average to
+/// a short one); the final pass keeps one skeleton, so targets off it cannot all be met.
+pub fn rigid(joints: &Joints) -> Joints {
+    let bones = median_bone_lengths(&joints.frames);
+    Joints { frames: joints.frames.iter().map(|pose| with_bone_lengths(pose, &bones).unwrap_or(*pose)).collect() }
+}
+
 /// One timeline to generate, with any control file's targets on top and its seed.
 #[derive(Clone, Debug)]
 pub struct TimelineRequest {
@@ -474,6 +501,8 @@ pub struct TimelineRequest {
     pub mode: Pad,
     /// The joints that carry each part.
     pub pins: Pins,
+    /// The final pass's text.
+    pub final_text: FinalText,
 }
 
 /// What a timeline gave: the motion (step 3), the stitched motion of step 2 it was steered
@@ -482,6 +511,8 @@ pub struct TimelineRequest {
 pub struct TimelineMotion {
     pub motion: LongMotion,
     pub stitched: Joints,
+    /// Where step 3's targets are: the stitched motion on one rigid skeleton ([`rigid`]).
+    pub targets: Joints,
     pub prompts: Vec<Features>,
     pub spans: Vec<Range<usize>>,
 }
@@ -563,13 +594,18 @@ impl crate::Generator {
         for (k, r) in requests.iter().enumerate() {
             let own: Vec<Features> = (0..r.timeline.tracks.len()).map(|i| prompts[&(k, i)].clone()).collect();
             let composite = compose(&r.timeline, &own, &spans[k], r.pad, r.mode);
-            let control = r.timeline.targets(&composite, r.pad, r.mode, r.pins);
+            let steered = rigid(&composite);
+            let control = r.timeline.targets(&steered, r.pad, r.mode, r.pins);
             let control = match &r.control {
                 Some(file) => with_control(control, file),
                 None => control,
             };
-            finals.push(LongRequest { frames: r.timeline.length, segments: vec![], control, seed: r.seed });
-            stitched.push(composite);
+            let segments = match r.final_text {
+                FinalText::Blank => vec![],
+                FinalText::Joined => vec![Segment { text: r.timeline.joined_text(), start: 0, end: r.timeline.length }],
+            };
+            finals.push(LongRequest { frames: r.timeline.length, segments, control, seed: r.seed });
+            stitched.push((composite, steered));
         }
         let motions = self.generate_long(&finals, config, regularize, optimization, &mut *progress)?;
         Ok(motions
@@ -577,9 +613,10 @@ impl crate::Generator {
             .zip(stitched)
             .zip(spans)
             .enumerate()
-            .map(|(k, ((motion, stitched), spans))| TimelineMotion {
+            .map(|(k, ((motion, (stitched, targets)), spans))| TimelineMotion {
                 motion,
                 stitched,
+                targets,
                 prompts: (0..requests[k].timeline.tracks.len()).map(|i| prompts[&(k, i)].clone()).collect(),
                 spans,
             })

@@ -20,11 +20,11 @@ use maskcontrol_data::humanml3d::{Dataset, Split, FPS};
 use maskcontrol_metrics::control::distance;
 use maskcontrol_metrics::physical::{Expectation, Measures, Side, Thresholds};
 use maskcontrol_metrics::realism::{max_joint_speed, quantile, Realism};
-use maskcontrol_metrics::text_motion::{fid, r_precision};
+use maskcontrol_metrics::text_motion::{fid, matching_score, r_precision};
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::{features_in_place, Features, Joints, Pose, NUM_JOINTS};
 use maskcontrol_pipeline::long::{LongRequest, Placement, Segment};
-use maskcontrol_pipeline::timeline::{BodyPart, Pad, Pins, Timeline, TimelineRequest, Track};
+use maskcontrol_pipeline::timeline::{BodyPart, FinalText, Pad, Pins, Timeline, TimelineRequest, Track};
 use maskcontrol_pipeline::{Generator, PipelineError, Result};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -164,9 +164,7 @@ impl BenchTimeline {
 
     /// The baseline's one text: the prompts in the order they start, joined.
     pub fn joined_text(&self) -> String {
-        let mut t: Vec<&BenchTrack> = self.tracks.iter().collect();
-        t.sort_by_key(|t| t.start);
-        t.iter().map(|t| t.text.trim_end_matches('.')).collect::<Vec<_>>().join(" and ")
+        self.timeline().joined_text()
     }
 
     /// Frames where one track hands over to another (STMC's transition points).
@@ -215,6 +213,9 @@ pub struct Row {
     pub crops: usize,
     pub r_precision_top1: Option<f64>,
     pub r_precision_top3: Option<f64>,
+    /// The mean distance of each crop's embedding to its own prompt's (MM-Dist; lower is
+    /// closer): a finer figure than R-precision on a few dozen crops.
+    pub matching_score: Option<f64>,
     pub fid: f64,
     /// Metres (STMC's table prints centimetres).
     pub transition_distance_m: f64,
@@ -222,6 +223,9 @@ pub struct Row {
     pub bone_range_worst_m: f64,
     /// The fastest joint's speed at the 99.9th percentile of the frame steps (m/s).
     pub speed_p999_m_per_s: f64,
+    /// The final pass's mean distance to its targets (m; the stitched motion's joints), for the
+    /// rows that generate one.
+    pub target_error_m: Option<f64>,
     pub seconds: f64,
 }
 
@@ -232,6 +236,8 @@ pub struct Report {
     pub pad_frames: usize,
     /// The joints that carried each part ("key" or "all").
     pub pins: &'static str,
+    /// The final pass's text ("blank" or "joined").
+    pub final_text: &'static str,
     pub preset: &'static str,
     pub seed: u64,
     pub rows: Vec<Row>,
@@ -245,6 +251,7 @@ struct Measured {
     transitions: Vec<f64>,
     realism: Vec<Realism>,
     speeds: Vec<f64>,
+    target_errors: Vec<f64>,
 }
 
 /// The figures of one row, its crops against `texts` (and `truth` for FID).
@@ -257,13 +264,24 @@ fn row(name: &str, evaluator: &Evaluator, texts: &[Vec<f64>], truth: &[Vec<f64>]
         crops: m.crops.len(),
         r_precision_top1: r.map(|r| r[0]),
         r_precision_top3: r.map(|r| r[2]),
+        matching_score: matching_score(texts, &motion),
         fid: if truth.len() >= 2 { fid(truth, &motion).max(0.0) } else { 0.0 },
         transition_distance_m: mean(&m.transitions),
         foot_skating_ratio: mean(&m.realism.iter().map(|r| r.foot_skating_ratio).collect::<Vec<_>>()),
         bone_range_worst_m: mean(&m.realism.iter().map(|r| r.bone_range_worst_m).collect::<Vec<_>>()),
         speed_p999_m_per_s: quantile(&m.speeds, 0.999).unwrap_or(0.0),
+        target_error_m: (!m.target_errors.is_empty()).then(|| mean(&m.target_errors)),
         seconds,
     }
+}
+
+/// How ours is run: the pad, the pinned joints, the final pass's text and the first seed.
+#[derive(Clone, Copy, Debug)]
+pub struct Settings {
+    pub pad_frames: usize,
+    pub pins: Pins,
+    pub final_text: FinalText,
+    pub seed: u64,
 }
 
 /// Run the benchmark: the ground truth, ours with no and merge pads, the joined text, the naive
@@ -275,13 +293,12 @@ pub fn run(
     dataset: &Dataset,
     benchmark: &Benchmark,
     name: &str,
-    pad_frames: usize,
-    pins: Pins,
-    seed: u64,
+    settings: Settings,
     config: &GenerationConfig,
     optimization: &OptimizationConfig,
     progress: maskcontrol_control::Progress<'_>,
 ) -> Result<Report> {
+    let Settings { pad_frames, pins, final_text, seed } = settings;
     let bench = &benchmark.timelines;
     let crop_texts: Vec<&str> = bench.iter().flat_map(|t| t.tracks.iter().map(|x| x.text.as_str())).collect();
     let texts = evaluator.texts(generator.embed(&crop_texts)?);
@@ -298,8 +315,8 @@ pub fn run(
     }
     let truth = evaluator.motions(&gt.crops);
     let mut rows = vec![row("ground truth (each track's clip)", evaluator, &texts, &truth, &gt, 0.0)];
-    let measure = |name: &str, motions: &[Joints], seconds: f64| -> Result<Row> {
-        let mut m = Measured::default();
+    let measure = |name: &str, motions: &[Joints], target_errors: Vec<f64>, seconds: f64| -> Result<Row> {
+        let mut m = Measured { target_errors, ..Measured::default() };
         for (t, joints) in bench.iter().zip(motions) {
             for track in &t.tracks {
                 m.crops.push(crop_features(joints, track.start, track.end)?);
@@ -310,7 +327,7 @@ pub fn run(
         }
         Ok(row(name, evaluator, &texts, &truth, &m, seconds))
     };
-    let mut stitched = None;
+    let mut stitched = Vec::new();
     for (label, mode) in [("ours, no control pad", Pad::None), ("ours, merge control pad", Pad::Merge)] {
         let requests: Vec<TimelineRequest> = bench
             .iter()
@@ -322,16 +339,23 @@ pub fn run(
                 pad: pad_frames,
                 mode,
                 pins,
+                final_text,
             })
             .collect();
         let clock = std::time::Instant::now();
         let out = generator.generate_timelines(&requests, config, true, optimization, &mut *progress)?;
         let seconds = clock.elapsed().as_secs_f64() / bench.len() as f64;
         let motions: Vec<Joints> = out.iter().map(|m| m.motion.joints.clone()).collect();
-        rows.push(measure(label, &motions, seconds)?);
-        stitched.get_or_insert_with(|| out.iter().map(|m| m.stitched.clone()).collect::<Vec<Joints>>());
+        let errors = out.iter().map(|m| m.motion.report.metrics.avg_err_m).collect();
+        rows.push(measure(label, &motions, errors, seconds)?);
+        stitched.push(out.into_iter().map(|m| (m.stitched, m.targets)).collect::<Vec<(Joints, Joints)>>());
     }
-    rows.push(measure("naive stitching (per-prompt motions by body part)", &stitched.unwrap_or_default(), 0.0)?);
+    // Step 2 alone: the raw stitching (the baseline), and the merge pad's cross-faded one the
+    // final pass is steered towards (what a perfect final pass would reproduce).
+    let naive: Vec<Joints> = stitched[0].iter().map(|(s, _)| s.clone()).collect();
+    let merge_targets: Vec<Joints> = stitched[1].iter().map(|(_, t)| t.clone()).collect();
+    rows.push(measure("naive stitching (per-prompt motions by body part)", &naive, vec![], 0.0)?);
+    rows.push(measure("the merge pad's targets (step 2 on one skeleton, no generation)", &merge_targets, vec![], 0.0)?);
     let clock = std::time::Instant::now();
     let joined: Vec<LongRequest> = bench
         .iter()
@@ -345,32 +369,38 @@ pub fn run(
         .collect();
     let out = generator.generate_long(&joined, config, true, optimization, &mut *progress)?;
     let seconds = clock.elapsed().as_secs_f64() / bench.len() as f64;
-    rows.push(measure("one text joining the prompts", &out.into_iter().map(|m| m.joints).collect::<Vec<_>>(), seconds)?);
+    rows.push(measure("one text joining the prompts", &out.into_iter().map(|m| m.joints).collect::<Vec<_>>(), vec![], seconds)?);
     let pins = match pins {
         Pins::Key => "key",
         Pins::All => "all",
     };
-    Ok(Report { benchmark: name.into(), timelines: bench.len(), pad_frames, pins, preset: optimization.preset.name(), seed, rows })
+    let final_text = match final_text {
+        FinalText::Blank => "blank",
+        FinalText::Joined => "joined",
+    };
+    Ok(Report { benchmark: name.into(), timelines: bench.len(), pad_frames, pins, final_text, preset: optimization.preset.name(), seed, rows })
 }
 
 /// The report's Markdown table.
 pub fn markdown(report: &Report) -> String {
     let pct = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.1}", 100.0 * v));
     let mut s = String::from(
-        "| Method | crops | R@1 | R@3 | FID | Transition (cm) | Foot skating | Worst bone range (cm) | Speed p99.9 (m/s) | s / timeline |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "| Method | crops | R@1 | R@3 | MM-Dist | FID | Transition (cm) | Foot skating | Worst bone range (cm) | Speed p99.9 (m/s) | Target error (cm) | s / timeline |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in &report.rows {
         s += &format!(
-            "| {} | {} | {} | {} | {:.3} | {:.2} | {:.3} | {:.2} | {:.2} | {:.1} |\n",
+            "| {} | {} | {} | {} | {} | {:.3} | {:.2} | {:.3} | {:.2} | {:.2} | {} | {:.1} |\n",
             r.name,
             r.crops,
             pct(r.r_precision_top1),
             pct(r.r_precision_top3),
+            r.matching_score.map_or("-".to_string(), |m| format!("{m:.3}")),
             r.fid,
             100.0 * r.transition_distance_m,
             r.foot_skating_ratio,
             100.0 * r.bone_range_worst_m,
             r.speed_p999_m_per_s,
+            r.target_error_m.map_or("-".to_string(), |e| format!("{:.2}", 100.0 * e)),
             r.seconds
         );
     }
