@@ -11,8 +11,9 @@
 //! vectors by Gram-Schmidt), and a free direction for every other bone. Every bone keeps one
 //! length, its median over the motion (the motion's own proportions, which the text and the
 //! targets were optimised with; HumanML3D's canonical skeleton would move every joint of a
-//! motion decoded a little taller or shorter), and a three-child joint's children keep their
-//! median offsets in its frame. So the output is rigid by construction, and the rig reproduces it.
+//! motion decoded a little taller or shorter), or the targets' where they pin both its ends
+//! over most of the motion (a timeline's stitched body, an edit's kept joints), and a
+//! three-child joint's children keep their median offsets in its frame. So the output is rigid by construction, and the rig reproduces it.
 //!
 //! **Feet that plant.** Over each span of at least two frames where the decoded foot contact
 //! (features 259..263) says a foot joint is down, the joint is near the floor
@@ -26,13 +27,14 @@
 //! it is lifted to at least a half sine of [`SWING_HEIGHT`]: a foot that moves over the floor
 //! is in the air, as the data's are (the decoder averages the swing away; issue 38).
 //!
-//! Over that parametrisation L-BFGS minimises the objective (the targeted joints held where
-//! they came in, so that the stage keeps the control it is given and adds none; obstacles; the
-//! feet above the floor always), the plants ([`FOOT_WEIGHT`]), the squared distance to the decoded joints
-//! (the nearest rigid body, [`KEEP_WEIGHT`]) and the squared second difference of the change
-//! ([`SMOOTH_WEIGHT`]): a foot pulled onto its plant takes its neighbouring frames with it
-//! instead of popping in and out. Frame 0's root keeps its horizontal position, so the features
-//! re-derived from the result start where the control frame puts them.
+//! Over that parametrisation L-BFGS minimises the objective (the targets after Logits
+//! Optimization; without it the targeted joints held where they came in, so that the stage
+//! adds no control; obstacles; the feet above the floor always), the plants ([`FOOT_WEIGHT`]),
+//! the squared distance to the decoded joints (the nearest rigid body, [`KEEP_WEIGHT`]) and
+//! the squared second difference of the change ([`SMOOTH_WEIGHT`]): a foot pulled onto its
+//! plant takes its neighbouring frames with it instead of popping in and out. Frame 0's root
+//! keeps its horizontal position, so the features re-derived from the result start where the
+//! control frame puts them.
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
@@ -185,11 +187,13 @@ impl Decoded {
         Decoded { joints, lengths: lengths.iter().map(|l| (*l).clamp(1, f)).collect() }
     }
 
-    /// Each joint's bone length, its median over sample `k`'s frames (0 for the root).
-    fn bone_lengths(&self, k: usize) -> [f64; NUM_JOINTS] {
+    /// Each joint's bone length, its median over sample `k`'s frames (0 for the root); where
+    /// `pinned` gives a bone its length (both ends targeted over most of the motion), that one.
+    fn bone_lengths(&self, k: usize, pinned: &Pinned) -> [f64; NUM_JOINTS] {
         let frames = &self.joints[k][..self.lengths[k]];
-        std::array::from_fn(|j| match j {
-            0 => 0.0,
+        std::array::from_fn(|j| match (j, pinned.length(k, j, self.lengths[k])) {
+            (0, _) => 0.0,
+            (_, Some(l)) => l,
             _ => median(frames.iter().map(|p| dot(sub(p[j], p[PARENTS[j] as usize]), sub(p[j], p[PARENTS[j] as usize])).sqrt()).collect()),
         })
     }
@@ -316,6 +320,39 @@ impl Decoded {
     }
 }
 
+/// The targets on the host, for the bones they pin.
+struct Pinned {
+    positions: Vec<f32>,
+    mask: Vec<bool>,
+    frames: usize,
+}
+
+impl Pinned {
+    fn new(targets: &ControlTargets) -> Self {
+        let mask = host(targets.weights()).into_iter().map(|w| w > 0.5).collect();
+        Pinned { positions: host(targets.positions.clone()), mask, frames: targets.frames() }
+    }
+
+    /// Bone `j`'s length in sample `k`'s targets (its first `len` frames): the median distance
+    /// between the two ends where both are targeted, when they are on at least half the frames
+    /// (a timeline's stitched motion, an edit's kept joints). Why: a rigid body meets targets
+    /// that pin both ends of a bone only at the targets' length; a bone pinned at a frame or
+    /// two keeps the motion's own (a request beyond a body should not stretch the skeleton).
+    fn length(&self, k: usize, j: usize, len: usize) -> Option<f64> {
+        if j == 0 {
+            return None;
+        }
+        let parent = PARENTS[j] as usize;
+        let at = |t: usize, joint: usize| (k * self.frames + t) * NUM_JOINTS + joint;
+        let point = |t: usize, joint: usize| -> V3 { std::array::from_fn(|i| self.positions[at(t, joint) * 3 + i] as f64) };
+        let both: Vec<f64> = (0..len)
+            .filter(|&t| self.mask[at(t, j)] && self.mask[at(t, parent)])
+            .map(|t| dot(sub(point(t, j), point(t, parent)), sub(point(t, j), point(t, parent))).sqrt())
+            .collect();
+        (2 * both.len() >= len.max(1)).then(|| median(both))
+    }
+}
+
 /// The feet's goals, on the host: flat `[b, frames, 22(, 3)]`.
 struct Feet {
     /// Where a planted joint stands, and 1 where it is planted.
@@ -357,11 +394,11 @@ fn cross_t(a: Tensor<3>, b: Tensor<3>) -> Tensor<3> {
 }
 
 impl RigidBody {
-    fn new(decoded: &Decoded, frames: usize, device: &Device) -> Self {
+    fn new(decoded: &Decoded, pinned: &Pinned, frames: usize, device: &Device) -> Self {
         let b = decoded.joints.len();
         let (mut lengths, mut offsets) = (Vec::new(), Vec::new());
         for k in 0..b {
-            let l = decoded.bone_lengths(k);
+            let l = decoded.bone_lengths(k, pinned);
             lengths.extend(l.map(|v| v as f32));
             offsets.extend(decoded.local_offsets(k, &l).iter().flatten().map(|v| *v as f32));
         }
@@ -457,11 +494,16 @@ pub fn settle_body(
     let decoded_bones = bone_lengths(&joints).autodiff();
     // The feet stay above the floor whatever the request says; the bones are the
     // parametrisation's (rigid) or kept at their decoded lengths.
-    // The targeted joints stay where they came in (on their targets after Logits Optimization,
-    // wherever the regularizer or the text put them without it): this stage keeps the control
-    // it is given and adds none, so `--preset off` still measures the regularizer alone.
+    // The targeted joints: on their targets after Logits Optimization (which leaves them a few
+    // millimetres off, up to centimetres under thousands of dense targets); with `--preset off`
+    // where the regularizer or the text put them, so that the stage adds no control and `off`
+    // still measures the regularizer alone.
+    let held = match config.is_off() {
+        true => ControlTargets::new(joints.clone(), objective.targets.mask.clone()),
+        false => objective.targets.clone(),
+    };
     let stage_objective = Objective {
-        targets: ControlTargets::new(joints.clone(), objective.targets.mask.clone()),
+        targets: held,
         floor: vec![true; b],
         weights: objective
             .weights
@@ -470,7 +512,7 @@ pub fn settle_body(
             .collect(),
         ..objective.clone()
     };
-    let rigid = RigidBody::new(&decoded, frames, &device);
+    let rigid = RigidBody::new(&decoded, &Pinned::new(&objective.targets), frames, &device);
     let taped_rigid = rigid.autodiff();
     let to_joints = |x: Tensor<3>, body: &RigidBody| match settings.rigid {
         true => body.joints(x),

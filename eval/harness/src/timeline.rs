@@ -378,7 +378,16 @@ pub fn run(
         FinalText::Blank => "blank",
         FinalText::Joined => "joined",
     };
-    Ok(Report { benchmark: name.into(), timelines: bench.len(), pad_frames, pins, final_text, preset: optimization.preset.name(), seed, rows })
+    Ok(Report {
+        benchmark: name.into(),
+        timelines: bench.len(),
+        pad_frames,
+        pins,
+        final_text,
+        preset: optimization.preset.name(),
+        seed,
+        rows,
+    })
 }
 
 /// The report's Markdown table.
