@@ -134,7 +134,7 @@ pub enum Eval {
         #[arg(long, value_enum, default_value_t = crate::commands::generate::PinsArg::All)]
         pins: crate::commands::generate::PinsArg,
         /// The final pass's text (as `generate --final-text`).
-        #[arg(long, value_enum, default_value_t = crate::commands::generate::FinalTextArg::Blank)]
+        #[arg(long, value_enum, default_value_t = crate::commands::generate::FinalTextArg::Joined)]
         final_text: crate::commands::generate::FinalTextArg,
         /// Seed of the first timeline's motions.
         #[arg(long, default_value_t = 0)]

@@ -51,9 +51,10 @@ pub struct GenerateArgs {
     /// wrists, pelvis, knees and feet, head, upper spine; the others follow).
     #[arg(long, value_enum, default_value_t = PinsArg::All, requires = "timeline")]
     pub(crate) pins: PinsArg,
-    /// With --timeline: the final pass's text: blank (the paper's: the targets alone steer) or
-    /// joined (every prompt, in the order they start, joined with "and").
-    #[arg(long, value_enum, default_value_t = FinalTextArg::Blank, requires = "timeline")]
+    /// With --timeline: the final pass's text: joined (every prompt, in the order they start,
+    /// joined with "and"; chosen on the val timelines) or blank (the paper's: the targets alone
+    /// steer).
+    #[arg(long, value_enum, default_value_t = FinalTextArg::Joined, requires = "timeline")]
     pub(crate) final_text: FinalTextArg,
     /// A file of `caption#length` lines (a batch of prompts).
     #[arg(long, conflicts_with = "control")]

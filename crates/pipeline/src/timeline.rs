@@ -23,7 +23,9 @@
 //!    paper's "No Control Pad"), or the stitched motion there cross-fades from one neighbour's
 //!    motion to the other's, the weight of each falling linearly across the pad ([`Pad::Merge`],
 //!    "Merge Control Pad": each prompt's motion reaches into the pads, step 1); then the whole
-//!    motion is generated from a blank canvas without text.
+//!    motion is generated, from a blank canvas without text as the paper does
+//!    ([`FinalText::Blank`]) or under the prompts joined into one text (the default, chosen on
+//!    the val timelines), the targets on one rigid skeleton ([`rigid`]).
 //!
 //! Why the merge cross-fades positions rather than target weights: an optimiser that meets
 //! every target (L-BFGS, the polish) meets a target of weight 0.1 as exactly as one of weight 1,
@@ -166,13 +168,15 @@ impl Pins {
     }
 }
 
-/// The text the final pass (step 3) is generated under.
+/// The text the final pass (step 3) is generated under. Joined by default: on the 24 val
+/// timelines it gave R@3 60.9 against 57.8 (merge pad) and 57.8 against 54.7 (no pad), MM-Dist
+/// 1.002 against 1.008 and 1.014 against 1.041 (docs/results/timelines.md, "The final pass").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum FinalText {
     /// None: the targets alone steer (the paper's blank canvas).
-    #[default]
     Blank,
     /// Every prompt, in the order they start, joined ([`Timeline::joined_text`]).
+    #[default]
     Joined,
 }
 
