@@ -90,8 +90,8 @@ impl BodySettings {
     }
 }
 
-/// The targeted joints' weight in this stage (holding them where they came in), over the
-/// request's: a target wins over a plant.
+/// The targets' weight in this stage (the targeted joints where they came in, under no
+/// Logits Optimization), over the request's: a target wins over a plant.
 pub const TARGET_BOOST: f64 = 100.0;
 
 /// Weight of the foot plants, beside the targets' 1 (both mean squared metres).
