@@ -34,14 +34,15 @@ pub struct GenerateArgs {
     pub(crate) length: Option<usize>,
     /// A body-part timeline (.json, see the README's "Timelines"): prompts on body parts over
     /// spans of frames, generated as MaskControl's appendix A.2 does (each prompt alone, the
-    /// SINC heuristic, the stitched motion's joints as targets on a blank canvas). A --control
+    /// SINC heuristic, the stitched motion's joints as the final pass's targets). A --control
     /// file adds its targets on top (a pelvis path, a hand at a point).
     #[arg(long, conflicts_with_all = ["prompts", "text"])]
     pub(crate) timeline: Option<PathBuf>,
     /// With --timeline: the frames around a change of prompt on a body part are left
     /// uncontrolled (none, the paper's "No Control Pad") or keep targets on a cross-fade of the
-    /// two neighbouring prompts' motions (merge, "Merge Control Pad").
-    #[arg(long, value_enum, default_value_t = PadArg::None, requires = "timeline")]
+    /// two neighbouring prompts' motions (merge, "Merge Control Pad"; the default, ahead on
+    /// the val and test timelines: smoother changes of prompt, the same or better R@3).
+    #[arg(long, value_enum, default_value_t = PadArg::Merge, requires = "timeline")]
     pub(crate) pad: PadArg,
     /// With --timeline: pad frames on either side of a change of prompt.
     #[arg(long, default_value_t = maskcontrol_pipeline::timeline::PAD_FRAMES, requires = "timeline")]
@@ -102,6 +103,15 @@ pub struct GenerateArgs {
 pub enum PadArg {
     None,
     Merge,
+}
+
+impl From<PadArg> for maskcontrol_pipeline::timeline::Pad {
+    fn from(p: PadArg) -> Self {
+        match p {
+            PadArg::None => Self::None,
+            PadArg::Merge => Self::Merge,
+        }
+    }
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]

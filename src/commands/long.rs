@@ -7,11 +7,11 @@ use maskcontrol_data::humanml3d::{write_features, write_joints, FPS};
 use maskcontrol_data::viewer;
 use maskcontrol_pipeline::control_file::ControlInput;
 use maskcontrol_pipeline::long::{equal_segments, LongMotion, LongRequest, OVERLAP};
-use maskcontrol_pipeline::timeline::{Pad, Timeline, TimelineRequest};
+use maskcontrol_pipeline::timeline::{Timeline, TimelineRequest};
 use maskcontrol_pipeline::Generator;
 
 use crate::backend::{self, Backend};
-use crate::commands::generate::{print_realism, warn_about_control, GenerateArgs, PadArg};
+use crate::commands::generate::{print_realism, warn_about_control, GenerateArgs};
 use maskcontrol_pipeline::report::markers;
 
 pub fn run(a: &GenerateArgs, control: Option<ControlInput>, length: usize, backend: Option<Backend>) -> Result<()> {
@@ -51,7 +51,6 @@ pub fn run(a: &GenerateArgs, control: Option<ControlInput>, length: usize, backe
     let mut own: Vec<Vec<maskcontrol_motion::Joints>> = vec![];
     let (motions, stitched): (Vec<LongMotion>, Vec<Option<maskcontrol_motion::Joints>>) = match &timeline {
         Some(t) => {
-            let mode = if a.pad == PadArg::Merge { Pad::Merge } else { Pad::None };
             let requests: Vec<TimelineRequest> = seeds
                 .iter()
                 .map(|s| TimelineRequest {
@@ -59,7 +58,7 @@ pub fn run(a: &GenerateArgs, control: Option<ControlInput>, length: usize, backe
                     control: control.clone(),
                     seed: *s,
                     pad: a.pad_frames,
-                    mode,
+                    mode: a.pad.into(),
                     pins: a.pins.into(),
                     final_text: a.final_text.into(),
                 })

@@ -13,7 +13,8 @@
 //! targets were optimised with; HumanML3D's canonical skeleton would move every joint of a
 //! motion decoded a little taller or shorter), or the targets' where they pin both its ends
 //! over most of the motion (a timeline's stitched body, an edit's kept joints), and a
-//! three-child joint's children keep their median offsets in its frame. So the output is rigid by construction, and the rig reproduces it.
+//! three-child joint's children keep their median offsets in its frame. So the output is rigid
+//! by construction, and the rig reproduces it.
 //!
 //! **Feet that plant.** Over each span of at least two frames where the decoded foot contact
 //! (features 259..263) says a foot joint is down, the joint is near the floor
@@ -149,6 +150,9 @@ fn sub(a: V3, b: V3) -> V3 {
 fn dot(a: V3, b: V3) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
+fn distance(a: V3, b: V3) -> f64 {
+    dot(sub(a, b), sub(a, b)).sqrt()
+}
 fn cross(a: V3, b: V3) -> V3 {
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
@@ -194,7 +198,7 @@ impl Decoded {
         std::array::from_fn(|j| match (j, pinned.length(k, j, self.lengths[k])) {
             (0, _) => 0.0,
             (_, Some(l)) => l,
-            _ => median(frames.iter().map(|p| dot(sub(p[j], p[PARENTS[j] as usize]), sub(p[j], p[PARENTS[j] as usize])).sqrt()).collect()),
+            _ => median(frames.iter().map(|p| distance(p[j], p[PARENTS[j] as usize])).collect()),
         })
     }
 
@@ -347,7 +351,7 @@ impl Pinned {
         let point = |t: usize, joint: usize| -> V3 { std::array::from_fn(|i| self.positions[at(t, joint) * 3 + i] as f64) };
         let both: Vec<f64> = (0..len)
             .filter(|&t| self.mask[at(t, j)] && self.mask[at(t, parent)])
-            .map(|t| dot(sub(point(t, j), point(t, parent)), sub(point(t, j), point(t, parent))).sqrt())
+            .map(|t| distance(point(t, j), point(t, parent)))
             .collect();
         (2 * both.len() >= len.max(1)).then(|| median(both))
     }

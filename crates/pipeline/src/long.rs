@@ -234,7 +234,7 @@ impl Generator {
                 // motion keeps the first window's.
                 match w {
                     0 => bones[k] = median_bone_lengths(&placed),
-                    _ => placed.iter_mut().for_each(|pose| *pose = with_bone_lengths(pose, &bones[k]).unwrap_or(*pose)),
+                    _ => repose(&mut placed, &bones[k]),
                 }
                 stitch(&mut motions[k], window.start, &placed);
                 reports[k].push(m.report);
@@ -260,6 +260,12 @@ pub fn median_bone_lengths(frames: &[Pose]) -> [f64; NUM_JOINTS] {
         v.sort_by(f64::total_cmp);
         v.get(v.len() / 2).copied().unwrap_or(0.0)
     })
+}
+
+/// Every pose of `frames` re-posed on the bones `lengths`, each bone in its own direction (a
+/// pose with a zero-length bone stays as it is).
+pub fn repose(frames: &mut [Pose], lengths: &[f64; NUM_JOINTS]) {
+    frames.iter_mut().for_each(|pose| *pose = with_bone_lengths(pose, lengths).unwrap_or(*pose));
 }
 
 /// Append `window` (placed in the world) to `motion` at frame `start`: over the frames both

@@ -35,7 +35,6 @@ use std::collections::BTreeMap;
 use std::ops::Range;
 
 use maskcontrol_motion::features::{FEATURE_DIM, RIC};
-use maskcontrol_motion::retarget::with_bone_lengths;
 use maskcontrol_motion::{recover_from_ric, Features, Joints};
 use serde::Deserialize;
 
@@ -43,7 +42,7 @@ use maskcontrol_control::OptimizationConfig;
 use maskcontrol_mmm::generate::GenerationConfig;
 
 use crate::control_file::{check_version, ControlInput, Target};
-use crate::long::{median_bone_lengths, LongMotion, LongRequest, Segment};
+use crate::long::{median_bone_lengths, repose, LongMotion, LongRequest, Segment};
 use crate::{PipelineError, Request, Result};
 
 pub const TIMELINE_VERSION: u32 = 1;
@@ -137,12 +136,15 @@ pub struct Timeline {
     pub tracks: Vec<Track>,
 }
 
-/// How step 3 treats the frames around a change of prompt on a body part.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// How step 3 treats the frames around a change of prompt on a body part. Merge by default:
+/// on the 100 test timelines it gave R@3 55.2 against 53.5 and transitions of 1.42 against
+/// 1.93 cm (docs/results/timelines.md), as on the val ones.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum Pad {
     /// Uncontrolled ("No Control Pad").
     None,
     /// Controlled, by a cross-fade of the neighbouring prompts' motions ("Merge Control Pad").
+    #[default]
     Merge,
 }
 
@@ -166,6 +168,14 @@ impl Pins {
             Pins::All => part.joints(),
         }
     }
+
+    /// The name the CLI and the reports use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Pins::Key => "key",
+            Pins::All => "all",
+        }
+    }
 }
 
 /// The text the final pass (step 3) is generated under. Joined by default: on the 24 val
@@ -178,6 +188,16 @@ pub enum FinalText {
     /// Every prompt, in the order they start, joined ([`Timeline::joined_text`]).
     #[default]
     Joined,
+}
+
+impl FinalText {
+    /// The name the CLI and the reports use.
+    pub fn name(self) -> &'static str {
+        match self {
+            FinalText::Blank => "blank",
+            FinalText::Joined => "joined",
+        }
+    }
 }
 
 /// Which track moves a body part over a stretch of frames.
@@ -490,8 +510,9 @@ pub fn compose(timeline: &Timeline, prompts: &[Features], spans: &[Range<usize>]
 /// pad's cross-fade of positions shortens a limb mid-way (a bent and a straight arm average to
 /// a short one); the final pass keeps one skeleton, so targets off it cannot all be met.
 pub fn rigid(joints: &Joints) -> Joints {
-    let bones = median_bone_lengths(&joints.frames);
-    Joints { frames: joints.frames.iter().map(|pose| with_bone_lengths(pose, &bones).unwrap_or(*pose)).collect() }
+    let mut rigid = joints.clone();
+    repose(&mut rigid.frames, &median_bone_lengths(&joints.frames));
+    rigid
 }
 
 /// One timeline to generate, with any control file's targets on top and its seed.

@@ -20,7 +20,7 @@ use maskcontrol_data::humanml3d::{Dataset, Split, FPS};
 use maskcontrol_metrics::control::distance;
 use maskcontrol_metrics::physical::{Expectation, Measures, Side, Thresholds};
 use maskcontrol_metrics::realism::{max_joint_speed, quantile, Realism};
-use maskcontrol_metrics::text_motion::{fid, matching_score, r_precision};
+use maskcontrol_metrics::text_motion::{fid, matching_score, r_precision, r_precision_ranks};
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::{features_in_place, Features, Joints, Pose, NUM_JOINTS};
 use maskcontrol_pipeline::long::{LongRequest, Placement, Segment};
@@ -241,7 +241,14 @@ pub struct Report {
     pub preset: &'static str,
     pub seed: u64,
     pub rows: Vec<Row>,
+    /// Ours and the merge pad's targets against each baseline, crop by crop and boundary by
+    /// boundary.
+    pub paired: Vec<Paired>,
 }
+
+/// The baselines' rows, which the paired comparisons are against.
+const NAIVE: &str = "naive stitching (per-prompt motions by body part)";
+const JOINED: &str = "one text joining the prompts";
 
 /// What one row measured before the evaluator sees it: each crop's features, the transition
 /// distances, each motion's realism and every frame step's fastest joint.
@@ -254,12 +261,73 @@ struct Measured {
     target_errors: Vec<f64>,
 }
 
+/// One row's figures crop by crop, for the paired comparison with another row on the same
+/// crops: each crop's R-precision rank, its embedding's distance to its own prompt's, and the
+/// transition distance at each boundary.
+struct PerCrop {
+    ranks: Vec<usize>,
+    own: Vec<f64>,
+    transitions: Vec<f64>,
+}
+
+/// A row against each baseline on its own bar: against the naive stitching crop by crop (the
+/// full batches of R-precision), the mean difference of per-crop R@3 hits and of MM-Dist;
+/// against the joined text boundary by boundary, of the transition distance; each with its
+/// standard error. Why paired: the same crops and boundaries under two methods differ far
+/// less than two methods' means over a few hundred crops suggest.
+#[derive(Clone, Debug, Serialize)]
+pub struct Paired {
+    pub name: String,
+    pub crops: usize,
+    /// Percentage points: positive is more crops in the top 3 than the naive stitching.
+    pub r_precision_top3_difference: f64,
+    pub r_precision_top3_standard_error: f64,
+    /// Negative is nearer to its own prompt than the naive stitching.
+    pub matching_score_difference: f64,
+    pub matching_score_standard_error: f64,
+    pub boundaries: usize,
+    /// Metres: negative is a smaller transition than the joined text's.
+    pub transition_difference_m: f64,
+    pub transition_standard_error_m: f64,
+}
+
+/// The mean of the paired differences `a - b` and its standard error.
+fn paired_difference(a: &[f64], b: &[f64]) -> (f64, f64) {
+    let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+    let n = d.len().max(2) as f64;
+    let m = d.iter().sum::<f64>() / n;
+    let var = d.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0);
+    (m, (var / n).sqrt())
+}
+
+impl Paired {
+    fn of(name: &str, row: &PerCrop, naive: &PerCrop, joined: &PerCrop) -> Self {
+        let top3 = |c: &PerCrop| c.ranks.iter().map(|&r| 100.0 * f64::from(u8::from(r < 3))).collect::<Vec<_>>();
+        let (r3, r3_se) = paired_difference(&top3(row), &top3(naive));
+        let (mm, mm_se) = paired_difference(&row.own, &naive.own);
+        let (tr, tr_se) = paired_difference(&row.transitions, &joined.transitions);
+        Paired {
+            name: name.into(),
+            crops: row.ranks.len(),
+            r_precision_top3_difference: r3,
+            r_precision_top3_standard_error: r3_se,
+            matching_score_difference: mm,
+            matching_score_standard_error: mm_se,
+            boundaries: row.transitions.len(),
+            transition_difference_m: tr,
+            transition_standard_error_m: tr_se,
+        }
+    }
+}
+
 /// The figures of one row, its crops against `texts` (and `truth` for FID).
-fn row(name: &str, evaluator: &Evaluator, texts: &[Vec<f64>], truth: &[Vec<f64>], m: &Measured, seconds: f64) -> Row {
+fn row(name: &str, evaluator: &Evaluator, texts: &[Vec<f64>], truth: &[Vec<f64>], m: &Measured, seconds: f64) -> (Row, PerCrop) {
     let motion = evaluator.motions(&m.crops);
+    let ranks = r_precision_ranks(texts, &motion);
+    let own = (0..ranks.len()).map(|i| texts[i].iter().zip(&motion[i]).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt()).collect();
     let r = r_precision(texts, &motion);
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-    Row {
+    let row = Row {
         name: name.into(),
         crops: m.crops.len(),
         r_precision_top1: r.map(|r| r[0]),
@@ -272,7 +340,8 @@ fn row(name: &str, evaluator: &Evaluator, texts: &[Vec<f64>], truth: &[Vec<f64>]
         speed_p999_m_per_s: quantile(&m.speeds, 0.999).unwrap_or(0.0),
         target_error_m: (!m.target_errors.is_empty()).then(|| mean(&m.target_errors)),
         seconds,
-    }
+    };
+    (row, PerCrop { ranks, own, transitions: m.transitions.clone() })
 }
 
 /// How ours is run: the pad, the pinned joints, the final pass's text and the first seed.
@@ -314,8 +383,10 @@ pub fn run(
         gt.crops.push(crop_features(&joints, 0, n)?);
     }
     let truth = evaluator.motions(&gt.crops);
-    let mut rows = vec![row("ground truth (each track's clip)", evaluator, &texts, &truth, &gt, 0.0)];
-    let measure = |name: &str, motions: &[Joints], target_errors: Vec<f64>, seconds: f64| -> Result<Row> {
+    let (gt_row, _) = row("ground truth (each track's clip)", evaluator, &texts, &truth, &gt, 0.0);
+    let mut rows = vec![gt_row];
+    let mut per_crop = Vec::new();
+    let mut measure = |name: &str, motions: &[Joints], target_errors: Vec<f64>, seconds: f64| -> Result<Row> {
         let mut m = Measured { target_errors, ..Measured::default() };
         for (t, joints) in bench.iter().zip(motions) {
             for track in &t.tracks {
@@ -325,9 +396,11 @@ pub fn run(
             m.realism.push(Realism::of(joints, FPS));
             m.speeds.extend(max_joint_speed(joints, FPS));
         }
-        Ok(row(name, evaluator, &texts, &truth, &m, seconds))
+        let (r, c) = row(name, evaluator, &texts, &truth, &m, seconds);
+        per_crop.push((name.to_string(), c));
+        Ok(r)
     };
-    let mut stitched = Vec::new();
+    let (mut naive, mut merge_targets): (Vec<Joints>, Vec<Joints>) = (Vec::new(), Vec::new());
     for (label, mode) in [("ours, no control pad", Pad::None), ("ours, merge control pad", Pad::Merge)] {
         let requests: Vec<TimelineRequest> = bench
             .iter()
@@ -348,13 +421,15 @@ pub fn run(
         let motions: Vec<Joints> = out.iter().map(|m| m.motion.joints.clone()).collect();
         let errors = out.iter().map(|m| m.motion.report.metrics.avg_err_m).collect();
         rows.push(measure(label, &motions, errors, seconds)?);
-        stitched.push(out.into_iter().map(|m| (m.stitched, m.targets)).collect::<Vec<(Joints, Joints)>>());
+        // Step 2 alone: the raw stitching of the no-pad pass (the baseline), and the merge
+        // pad's cross-faded one the final pass is steered towards (what a perfect final pass
+        // would reproduce).
+        match mode {
+            Pad::None => naive = out.into_iter().map(|m| m.stitched).collect(),
+            Pad::Merge => merge_targets = out.into_iter().map(|m| m.targets).collect(),
+        }
     }
-    // Step 2 alone: the raw stitching (the baseline), and the merge pad's cross-faded one the
-    // final pass is steered towards (what a perfect final pass would reproduce).
-    let naive: Vec<Joints> = stitched[0].iter().map(|(s, _)| s.clone()).collect();
-    let merge_targets: Vec<Joints> = stitched[1].iter().map(|(_, t)| t.clone()).collect();
-    rows.push(measure("naive stitching (per-prompt motions by body part)", &naive, vec![], 0.0)?);
+    rows.push(measure(NAIVE, &naive, vec![], 0.0)?);
     rows.push(measure("the merge pad's targets (step 2 on one skeleton, no generation)", &merge_targets, vec![], 0.0)?);
     let clock = std::time::Instant::now();
     let joined: Vec<LongRequest> = bench
@@ -369,24 +444,20 @@ pub fn run(
         .collect();
     let out = generator.generate_long(&joined, config, true, optimization, &mut *progress)?;
     let seconds = clock.elapsed().as_secs_f64() / bench.len() as f64;
-    rows.push(measure("one text joining the prompts", &out.into_iter().map(|m| m.joints).collect::<Vec<_>>(), vec![], seconds)?);
-    let pins = match pins {
-        Pins::Key => "key",
-        Pins::All => "all",
-    };
-    let final_text = match final_text {
-        FinalText::Blank => "blank",
-        FinalText::Joined => "joined",
-    };
+    rows.push(measure(JOINED, &out.into_iter().map(|m| m.joints).collect::<Vec<_>>(), vec![], seconds)?);
+    let of = |name: &str| per_crop.iter().find(|(n, _)| n == name).map(|(_, c)| c).expect("both baselines are measured");
+    let (naive, joined) = (of(NAIVE), of(JOINED));
+    let paired = per_crop.iter().filter(|(n, _)| n != NAIVE && n != JOINED).map(|(n, c)| Paired::of(n, c, naive, joined)).collect();
     Ok(Report {
         benchmark: name.into(),
         timelines: bench.len(),
         pad_frames,
-        pins,
-        final_text,
+        pins: pins.name(),
+        final_text: final_text.name(),
         preset: optimization.preset.name(),
         seed,
         rows,
+        paired,
     })
 }
 
@@ -411,6 +482,23 @@ pub fn markdown(report: &Report) -> String {
             r.speed_p999_m_per_s,
             r.target_error_m.map_or("-".to_string(), |e| format!("{:.2}", 100.0 * e)),
             r.seconds
+        );
+    }
+    s += "\nPaired against the baselines' bars (mean difference ± its standard error): R@3 and MM-Dist \
+          against the naive stitching crop by crop, the transition against the joined text boundary by boundary:\n\n";
+    s += "| Method | crops | R@3 (points) | MM-Dist | boundaries | Transition (cm) |\n|---|---|---|---|---|---|\n";
+    for p in &report.paired {
+        s += &format!(
+            "| {} | {} | {:+.1} ± {:.1} | {:+.3} ± {:.3} | {} | {:+.2} ± {:.2} |\n",
+            p.name,
+            p.crops,
+            p.r_precision_top3_difference,
+            p.r_precision_top3_standard_error,
+            p.matching_score_difference,
+            p.matching_score_standard_error,
+            p.boundaries,
+            100.0 * p.transition_difference_m,
+            100.0 * p.transition_standard_error_m
         );
     }
     s
@@ -554,6 +642,23 @@ mod tests {
         frames[3][21][1] += 0.22;
         let d = transition_distance(&Joints { frames }, &[3]);
         assert!((d[0] - 0.01).abs() < 1e-9, "{d:?}");
+    }
+
+    #[test]
+    fn the_paired_comparison_counts_the_crops_that_differ() {
+        // Ranks 0 and 5 against 2 and 2: one crop gains the top 3, one loses it; the second
+        // method is 0.1 nearer on every crop.
+        let a = PerCrop { ranks: vec![0, 5, 1, 4], own: vec![1.0, 1.0, 1.0, 1.0], transitions: vec![0.01, 0.03] };
+        let b = PerCrop { ranks: vec![2, 2, 7, 4], own: vec![1.1, 1.1, 1.1, 1.1], transitions: vec![0.02, 0.04] };
+        let p = Paired::of("a", &a, &b, &b);
+        assert_eq!(p.crops, 4);
+        assert!((p.r_precision_top3_difference - 0.0).abs() < 1e-12, "{p:?}");
+        assert!(p.r_precision_top3_standard_error > 0.0);
+        assert!((p.transition_difference_m + 0.01).abs() < 1e-12 && p.transition_standard_error_m < 1e-12, "{p:?}");
+        let p = Paired::of("b", &b, &a, &a);
+        assert!((p.matching_score_difference - 0.1).abs() < 1e-12 && p.matching_score_standard_error < 1e-12, "{p:?}");
+        let same = Paired::of("a", &a, &a, &a);
+        assert_eq!((same.r_precision_top3_difference, same.r_precision_top3_standard_error), (0.0, 0.0));
     }
 
     #[test]

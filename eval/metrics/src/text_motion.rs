@@ -74,20 +74,24 @@ fn batches(n: usize) -> impl Iterator<Item = std::ops::Range<usize>> {
 /// motion (same row) is among the k motions nearest to it (Euclidean; a tie counts against it).
 /// Rows beyond the last full batch are not used; `None` when there is no full batch.
 pub fn r_precision(text: &[Vec<f64>], motion: &[Vec<f64>]) -> Option<[f64; 3]> {
+    let ranks = r_precision_ranks(text, motion);
+    let share = |k: usize| ranks.iter().filter(|&&r| r <= k).count() as f64 / ranks.len() as f64;
+    (!ranks.is_empty()).then(|| [share(0), share(1), share(2)])
+}
+
+/// Each text's rank in [`r_precision`]: how many other motions of its batch lie at least as
+/// near to it as its own (0: its own is the nearest; top-k holds it when the rank is below k),
+/// one per row of the full batches. Two methods scored on the same texts compare crop by crop.
+pub fn r_precision_ranks(text: &[Vec<f64>], motion: &[Vec<f64>]) -> Vec<usize> {
     assert_eq!(text.len(), motion.len(), "R-precision: one motion per text");
-    let mut hits = [0usize; 3];
-    let mut count = 0;
-    for batch in batches(text.len()) {
-        for i in batch.clone() {
-            let own = l2(&text[i], &motion[i]);
-            let rank = batch.clone().filter(|&j| j != i && l2(&text[i], &motion[j]) <= own).count();
-            for (k, hit) in hits.iter_mut().enumerate() {
-                *hit += usize::from(rank <= k);
-            }
-            count += 1;
-        }
-    }
-    (count > 0).then(|| hits.map(|h| h as f64 / count as f64))
+    batches(text.len())
+        .flat_map(|batch| {
+            batch.clone().map(move |i| {
+                let own = l2(&text[i], &motion[i]);
+                batch.clone().filter(|&j| j != i && l2(&text[i], &motion[j]) <= own).count()
+            })
+        })
+        .collect()
 }
 
 /// Matching score: the mean distance between each text and its own motion, over the same full
