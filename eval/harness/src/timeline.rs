@@ -22,7 +22,7 @@ use maskcontrol_metrics::physical::{Expectation, Measures, Side, Thresholds};
 use maskcontrol_metrics::realism::{max_joint_speed, quantile, Realism};
 use maskcontrol_metrics::text_motion::{fid, matching_score, r_precision, r_precision_ranks};
 use maskcontrol_mmm::generate::GenerationConfig;
-use maskcontrol_motion::{features_in_place, Features, Joints, Pose, NUM_JOINTS};
+use maskcontrol_motion::{features_in_place, recover_from_ric, Features, Joints, Pose, NUM_JOINTS};
 use maskcontrol_pipeline::long::{LongRequest, Placement, Segment};
 use maskcontrol_pipeline::timeline::{BodyPart, FinalText, Pad, Pins, Timeline, TimelineRequest, Track};
 use maskcontrol_pipeline::{Generator, PipelineError, Result};
@@ -249,6 +249,22 @@ pub struct Report {
 /// The baselines' rows, which the paired comparisons are against.
 const NAIVE: &str = "naive stitching (per-prompt motions by body part)";
 const JOINED: &str = "one text joining the prompts";
+const ALONE: &str = "each prompt alone (step 1: the whole body, nothing stitched)";
+
+/// The figures of whole motions cut to their crops (the ground truth's clips, step 1's
+/// prompts): the transition distance at a quarter, a half and three quarters of each, as STMC
+/// measures the ground truth.
+fn measure_crops(crops: Vec<Joints>) -> Result<Measured> {
+    let mut m = Measured::default();
+    for joints in crops {
+        let n = joints.len();
+        m.transitions.extend(transition_distance(&joints, &[n / 4, n / 2, 3 * n / 4]));
+        m.realism.push(Realism::of(&joints, FPS));
+        m.speeds.extend(max_joint_speed(&joints, FPS));
+        m.crops.push(crop_features(&joints, 0, n)?);
+    }
+    Ok(m)
+}
 
 /// What one row measured before the evaluator sees it: each crop's features, the transition
 /// distances, each motion's realism and every frame step's fastest joint.
@@ -287,8 +303,9 @@ pub struct Paired {
     pub matching_score_standard_error: f64,
     pub boundaries: usize,
     /// Metres: negative is a smaller transition than the joined text's.
-    pub transition_difference_m: f64,
-    pub transition_standard_error_m: f64,
+    /// `None` for a row measured at other points (step 1's prompts).
+    pub transition_difference_m: Option<f64>,
+    pub transition_standard_error_m: Option<f64>,
 }
 
 /// The mean of the paired differences `a - b` and its standard error.
@@ -305,7 +322,10 @@ impl Paired {
         let top3 = |c: &PerCrop| c.ranks.iter().map(|&r| 100.0 * f64::from(u8::from(r < 3))).collect::<Vec<_>>();
         let (r3, r3_se) = paired_difference(&top3(row), &top3(naive));
         let (mm, mm_se) = paired_difference(&row.own, &naive.own);
-        let (tr, tr_se) = paired_difference(&row.transitions, &joined.transitions);
+        // A row measured at other points (step 1's prompts, at their crops' quarters) has no
+        // boundaries to pair.
+        let same = row.transitions.len() == joined.transitions.len();
+        let transition = same.then(|| paired_difference(&row.transitions, &joined.transitions));
         Paired {
             name: name.into(),
             crops: row.ranks.len(),
@@ -313,9 +333,9 @@ impl Paired {
             r_precision_top3_standard_error: r3_se,
             matching_score_difference: mm,
             matching_score_standard_error: mm_se,
-            boundaries: row.transitions.len(),
-            transition_difference_m: tr,
-            transition_standard_error_m: tr_se,
+            boundaries: if same { row.transitions.len() } else { 0 },
+            transition_difference_m: transition.map(|t| t.0),
+            transition_standard_error_m: transition.map(|t| t.1),
         }
     }
 }
@@ -372,16 +392,12 @@ pub fn run(
     let crop_texts: Vec<&str> = bench.iter().flat_map(|t| t.tracks.iter().map(|x| x.text.as_str())).collect();
     let texts = evaluator.texts(generator.embed(&crop_texts)?);
     // The ground truth: each track's own clip, cut to the track's length.
-    let mut gt = Measured::default();
-    for t in bench.iter().flat_map(|t| &t.tracks) {
+    let clips = bench.iter().flat_map(|t| &t.tracks).map(|t| {
         let mut joints = dataset.joints(&t.clip)?;
         joints.frames.truncate(t.end - t.start);
-        let n = joints.len();
-        gt.transitions.extend(transition_distance(&joints, &[n / 4, n / 2, 3 * n / 4]));
-        gt.realism.push(Realism::of(&joints, FPS));
-        gt.speeds.extend(max_joint_speed(&joints, FPS));
-        gt.crops.push(crop_features(&joints, 0, n)?);
-    }
+        Ok(joints)
+    });
+    let gt = measure_crops(clips.collect::<Result<Vec<_>>>()?)?;
     let truth = evaluator.motions(&gt.crops);
     let (gt_row, _) = row("ground truth (each track's clip)", evaluator, &texts, &truth, &gt, 0.0);
     let mut rows = vec![gt_row];
@@ -401,6 +417,7 @@ pub fn run(
         Ok(r)
     };
     let (mut naive, mut merge_targets): (Vec<Joints>, Vec<Joints>) = (Vec::new(), Vec::new());
+    let mut alone = Vec::new();
     for (label, mode) in [("ours, no control pad", Pad::None), ("ours, merge control pad", Pad::Merge)] {
         let requests: Vec<TimelineRequest> = bench
             .iter()
@@ -425,7 +442,18 @@ pub fn run(
         // pad's cross-faded one the final pass is steered towards (what a perfect final pass
         // would reproduce).
         match mode {
-            Pad::None => naive = out.into_iter().map(|m| m.stitched).collect(),
+            Pad::None => {
+                // Step 1 is the same in both passes (the same seeds and spans).
+                for (t, m) in bench.iter().zip(&out) {
+                    alone.extend(t.tracks.iter().zip(&m.prompts).zip(&m.spans).map(|((track, f), span)| {
+                        let mut joints = recover_from_ric(f);
+                        let (a, b) = (track.start - span.start, track.end - span.start);
+                        joints.frames = joints.frames[a.min(joints.len())..b.min(joints.len())].to_vec();
+                        joints
+                    }));
+                }
+                naive = out.into_iter().map(|m| m.stitched).collect();
+            }
             Pad::Merge => merge_targets = out.into_iter().map(|m| m.targets).collect(),
         }
     }
@@ -445,6 +473,12 @@ pub fn run(
     let out = generator.generate_long(&joined, config, true, optimization, &mut *progress)?;
     let seconds = clock.elapsed().as_secs_f64() / bench.len() as f64;
     rows.push(measure(JOINED, &out.into_iter().map(|m| m.joints).collect::<Vec<_>>(), vec![], seconds)?);
+    // The text fidelity step 1 hands on: each prompt's own motion over its track's frames,
+    // the whole body and nothing stitched (compared with the naive stitching crop by crop, it
+    // says how much putting the parts together costs).
+    let (alone_row, alone_crops) = row(ALONE, evaluator, &texts, &truth, &measure_crops(alone)?, 0.0);
+    rows.push(alone_row);
+    per_crop.push((ALONE.to_string(), alone_crops));
     let of = |name: &str| per_crop.iter().find(|(n, _)| n == name).map(|(_, c)| c).expect("both baselines are measured");
     let (naive, joined) = (of(NAIVE), of(JOINED));
     let paired = per_crop.iter().filter(|(n, _)| n != NAIVE && n != JOINED).map(|(n, c)| Paired::of(n, c, naive, joined)).collect();
@@ -489,7 +523,7 @@ pub fn markdown(report: &Report) -> String {
     s += "| Method | crops | R@3 (points) | MM-Dist | boundaries | Transition (cm) |\n|---|---|---|---|---|---|\n";
     for p in &report.paired {
         s += &format!(
-            "| {} | {} | {:+.1} ± {:.1} | {:+.3} ± {:.3} | {} | {:+.2} ± {:.2} |\n",
+            "| {} | {} | {:+.1} ± {:.1} | {:+.3} ± {:.3} | {} | {} |\n",
             p.name,
             p.crops,
             p.r_precision_top3_difference,
@@ -497,8 +531,10 @@ pub fn markdown(report: &Report) -> String {
             p.matching_score_difference,
             p.matching_score_standard_error,
             p.boundaries,
-            100.0 * p.transition_difference_m,
-            100.0 * p.transition_standard_error_m
+            match (p.transition_difference_m, p.transition_standard_error_m) {
+                (Some(d), Some(se)) => format!("{:+.2} ± {:.2}", 100.0 * d, 100.0 * se),
+                _ => "-".into(),
+            }
         );
     }
     s
@@ -654,7 +690,8 @@ mod tests {
         assert_eq!(p.crops, 4);
         assert!((p.r_precision_top3_difference - 0.0).abs() < 1e-12, "{p:?}");
         assert!(p.r_precision_top3_standard_error > 0.0);
-        assert!((p.transition_difference_m + 0.01).abs() < 1e-12 && p.transition_standard_error_m < 1e-12, "{p:?}");
+        let (d, se) = (p.transition_difference_m.unwrap(), p.transition_standard_error_m.unwrap());
+        assert!((d + 0.01).abs() < 1e-12 && se < 1e-12, "{p:?}");
         let p = Paired::of("b", &b, &a, &a);
         assert!((p.matching_score_difference - 0.1).abs() < 1e-12 && p.matching_score_standard_error < 1e-12, "{p:?}");
         let same = Paired::of("a", &a, &a, &a);
