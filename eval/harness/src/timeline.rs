@@ -20,7 +20,7 @@ use maskcontrol_data::humanml3d::{Dataset, Split, FPS};
 use maskcontrol_metrics::control::distance;
 use maskcontrol_metrics::physical::{Expectation, Measures, Side, Thresholds};
 use maskcontrol_metrics::realism::{max_joint_speed, quantile, Realism};
-use maskcontrol_metrics::text_motion::{fid, matching_score, r_precision, r_precision_ranks};
+use maskcontrol_metrics::text_motion::{fid, matching_distances, r_precision_of_ranks, r_precision_ranks};
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::{features_in_place, recover_from_ric, Features, Joints, Pose, NUM_JOINTS};
 use maskcontrol_pipeline::long::{LongRequest, Placement, Segment};
@@ -279,11 +279,12 @@ struct Measured {
 
 /// One row's figures crop by crop, for the paired comparison with another row on the same
 /// crops: each crop's R-precision rank, its embedding's distance to its own prompt's, and the
-/// transition distance at each boundary.
+/// transition distance at each of the timelines' boundaries (`None` for crops measured on
+/// their own, as step 1's prompts are, which have no boundaries to pair).
 struct PerCrop {
     ranks: Vec<usize>,
     own: Vec<f64>,
-    transitions: Vec<f64>,
+    transitions: Option<Vec<f64>>,
 }
 
 /// A row against each baseline on its own bar: against the naive stitching crop by crop (the
@@ -322,10 +323,8 @@ impl Paired {
         let top3 = |c: &PerCrop| c.ranks.iter().map(|&r| 100.0 * f64::from(u8::from(r < 3))).collect::<Vec<_>>();
         let (r3, r3_se) = paired_difference(&top3(row), &top3(naive));
         let (mm, mm_se) = paired_difference(&row.own, &naive.own);
-        // A row measured at other points (step 1's prompts, at their crops' quarters) has no
-        // boundaries to pair.
-        let same = row.transitions.len() == joined.transitions.len();
-        let transition = same.then(|| paired_difference(&row.transitions, &joined.transitions));
+        let boundaries = row.transitions.as_ref().zip(joined.transitions.as_ref());
+        let transition = boundaries.map(|(a, b)| paired_difference(a, b));
         Paired {
             name: name.into(),
             crops: row.ranks.len(),
@@ -333,7 +332,7 @@ impl Paired {
             r_precision_top3_standard_error: r3_se,
             matching_score_difference: mm,
             matching_score_standard_error: mm_se,
-            boundaries: if same { row.transitions.len() } else { 0 },
+            boundaries: boundaries.map_or(0, |(a, _)| a.len()),
             transition_difference_m: transition.map(|t| t.0),
             transition_standard_error_m: transition.map(|t| t.1),
         }
@@ -344,15 +343,15 @@ impl Paired {
 fn row(name: &str, evaluator: &Evaluator, texts: &[Vec<f64>], truth: &[Vec<f64>], m: &Measured, seconds: f64) -> (Row, PerCrop) {
     let motion = evaluator.motions(&m.crops);
     let ranks = r_precision_ranks(texts, &motion);
-    let own = (0..ranks.len()).map(|i| texts[i].iter().zip(&motion[i]).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt()).collect();
-    let r = r_precision(texts, &motion);
+    let own = matching_distances(texts, &motion);
+    let r = r_precision_of_ranks(&ranks);
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     let row = Row {
         name: name.into(),
         crops: m.crops.len(),
         r_precision_top1: r.map(|r| r[0]),
         r_precision_top3: r.map(|r| r[2]),
-        matching_score: matching_score(texts, &motion),
+        matching_score: (!own.is_empty()).then(|| mean(&own)),
         fid: if truth.len() >= 2 { fid(truth, &motion).max(0.0) } else { 0.0 },
         transition_distance_m: mean(&m.transitions),
         foot_skating_ratio: mean(&m.realism.iter().map(|r| r.foot_skating_ratio).collect::<Vec<_>>()),
@@ -361,7 +360,7 @@ fn row(name: &str, evaluator: &Evaluator, texts: &[Vec<f64>], truth: &[Vec<f64>]
         target_error_m: (!m.target_errors.is_empty()).then(|| mean(&m.target_errors)),
         seconds,
     };
-    (row, PerCrop { ranks, own, transitions: m.transitions.clone() })
+    (row, PerCrop { ranks, own, transitions: Some(m.transitions.clone()) })
 }
 
 /// How ours is run: the pad, the pinned joints, the final pass's text and the first seed.
@@ -478,7 +477,7 @@ pub fn run(
     // says how much putting the parts together costs).
     let (alone_row, alone_crops) = row(ALONE, evaluator, &texts, &truth, &measure_crops(alone)?, 0.0);
     rows.push(alone_row);
-    per_crop.push((ALONE.to_string(), alone_crops));
+    per_crop.push((ALONE.to_string(), PerCrop { transitions: None, ..alone_crops }));
     let of = |name: &str| per_crop.iter().find(|(n, _)| n == name).map(|(_, c)| c).expect("both baselines are measured");
     let (naive, joined) = (of(NAIVE), of(JOINED));
     let paired = per_crop.iter().filter(|(n, _)| n != NAIVE && n != JOINED).map(|(n, c)| Paired::of(n, c, naive, joined)).collect();
@@ -684,8 +683,8 @@ mod tests {
     fn the_paired_comparison_counts_the_crops_that_differ() {
         // Ranks 0 and 5 against 2 and 2: one crop gains the top 3, one loses it; the second
         // method is 0.1 nearer on every crop.
-        let a = PerCrop { ranks: vec![0, 5, 1, 4], own: vec![1.0, 1.0, 1.0, 1.0], transitions: vec![0.01, 0.03] };
-        let b = PerCrop { ranks: vec![2, 2, 7, 4], own: vec![1.1, 1.1, 1.1, 1.1], transitions: vec![0.02, 0.04] };
+        let a = PerCrop { ranks: vec![0, 5, 1, 4], own: vec![1.0, 1.0, 1.0, 1.0], transitions: Some(vec![0.01, 0.03]) };
+        let b = PerCrop { ranks: vec![2, 2, 7, 4], own: vec![1.1, 1.1, 1.1, 1.1], transitions: Some(vec![0.02, 0.04]) };
         let p = Paired::of("a", &a, &b, &b);
         assert_eq!(p.crops, 4);
         assert!((p.r_precision_top3_difference - 0.0).abs() < 1e-12, "{p:?}");

@@ -74,7 +74,11 @@ fn batches(n: usize) -> impl Iterator<Item = std::ops::Range<usize>> {
 /// motion (same row) is among the k motions nearest to it (Euclidean; a tie counts against it).
 /// Rows beyond the last full batch are not used; `None` when there is no full batch.
 pub fn r_precision(text: &[Vec<f64>], motion: &[Vec<f64>]) -> Option<[f64; 3]> {
-    let ranks = r_precision_ranks(text, motion);
+    r_precision_of_ranks(&r_precision_ranks(text, motion))
+}
+
+/// [`r_precision`] from the ranks [`r_precision_ranks`] gave (for a caller that keeps them).
+pub fn r_precision_of_ranks(ranks: &[usize]) -> Option<[f64; 3]> {
     let share = |k: usize| ranks.iter().filter(|&&r| r <= k).count() as f64 / ranks.len() as f64;
     (!ranks.is_empty()).then(|| [share(0), share(1), share(2)])
 }
@@ -97,9 +101,15 @@ pub fn r_precision_ranks(text: &[Vec<f64>], motion: &[Vec<f64>]) -> Vec<usize> {
 /// Matching score: the mean distance between each text and its own motion, over the same full
 /// batches as [`r_precision`]; `None` when there is no full batch.
 pub fn matching_score(text: &[Vec<f64>], motion: &[Vec<f64>]) -> Option<f64> {
+    let own = matching_distances(text, motion);
+    (!own.is_empty()).then(|| own.iter().sum::<f64>() / own.len() as f64)
+}
+
+/// Each text's distance to its own motion over the full batches: what [`matching_score`]
+/// averages (for a caller that compares two methods text by text).
+pub fn matching_distances(text: &[Vec<f64>], motion: &[Vec<f64>]) -> Vec<f64> {
     assert_eq!(text.len(), motion.len(), "matching score: one motion per text");
-    let n = text.len() / BATCH * BATCH;
-    (n > 0).then(|| (0..n).map(|i| l2(&text[i], &motion[i])).sum::<f64>() / n as f64)
+    (0..text.len() / BATCH * BATCH).map(|i| l2(&text[i], &motion[i])).collect()
 }
 
 /// Diversity over given index pairs: the mean distance between `x[first[i]]` and `x[second[i]]`.
