@@ -94,6 +94,36 @@ fn committed_evaluator_on_the_test_split_ground_truth() {
     assert!(get("mean_motion", "fid") > 0.5, "{r}");
     assert!(get("ground_truth", "matching_score") < get("shuffled_captions", "matching_score"), "{r}");
 
+    // The Logits Regularizer's floor (`--true-base`): each clip's own base-layer codes under
+    // generated residual layers follow its pelvis far closer than the base does (130 val clips,
+    // every frame a target: 0.20 m against 0.45 at one step); codes from another clip, or out
+    // of step with the targets, would not.
+    let r = eval(
+        "control",
+        &[
+            "--split",
+            "test",
+            "--clips",
+            "16",
+            "--protocol",
+            "pelvis",
+            "--density",
+            "100%",
+            "--preset",
+            "off",
+            "--steps",
+            "1",
+            "--body-iters",
+            "0",
+            "--true-base",
+        ],
+    );
+    let rows = r["rows"].as_array().unwrap();
+    let err =
+        |name: &str| rows.iter().find(|row| row["name"] == name).unwrap_or_else(|| panic!("{name} in {r}"))["avg_err_m"].as_f64().unwrap();
+    let (floor, base) = (err("true base codes, no body stage"), err("base, 1 step"));
+    assert!(floor < 0.6 * base && floor < 0.35, "true base codes {floor} m against the base's {base} m");
+
     // The physical text checks on the same data: prompts no training caption contains, the
     // real clips pass the marks taken from the train split, and the model beats both negative
     // controls clearly (measured: 57 % against 3 % and 20 %; ground truth 92 %).

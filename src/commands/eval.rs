@@ -68,6 +68,10 @@ pub struct ControlArgs {
     /// [default: the model folder's (its `regularizer.json`), `both` if it names none].
     #[arg(long, value_enum)]
     control_guidance: Option<ControlGuidance>,
+    /// Also a row with each clip's own base-layer codes under generated residual layers (no
+    /// body stage): the closest any Logits Regularizer, which steers the base layer, can get.
+    #[arg(long)]
+    true_base: bool,
 }
 
 /// What every evaluation reads and writes.
@@ -320,6 +324,7 @@ fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> 
         optimization,
         regularize,
         with_base: !a.no_base,
+        true_base: a.true_base,
     };
     println!(
         "{:<12} {:>5}  {:<22} {:>8} {:>7} {:>7} {:>8} {:>8} {:>7} {:>7} {:>7} {:>7} {:>8} {:>8} {:>8} {:>8} {:>6}",

@@ -443,6 +443,43 @@ impl Generator {
         Ok(out)
     }
 
+    /// An oracle for the Logits Regularizer: each request's motion with the base layer set to
+    /// the codes of its clip `truth` (raw features, `frames` long) and the residual layers
+    /// generated from them and the text as usual. The branch steers the base layer only, so no
+    /// branch gets closer to a clip than its own codes with these residual layers: their
+    /// control error bounds what a regularizer can reach without optimisation.
+    pub fn generate_on_true_base(&self, requests: &[Request], truth: &[Features], config: &GenerationConfig) -> Result<Vec<Features>> {
+        self.check_requests(requests)?;
+        let codes = self.decode.num_codes();
+        let mut out = Vec::with_capacity(requests.len());
+        for (request, clip) in requests.iter().zip(truth) {
+            let frames = request.frames;
+            if clip.len() < frames {
+                return Err(PipelineError::Input(format!("\"{}\": its clip has {} frames, not {frames}", request.text, clip.len())));
+            }
+            let clip = Features { frames: clip.frames[..frames].to_vec() };
+            let raw = Tensor::<3>::from_data(TensorData::new(clip.to_flat(), [1, frames, FEATURE_DIM]), &self.device);
+            let ids = self.decode.tokenizer().encode(self.decode.normalize(raw));
+            let n = ids.dims()[1];
+            let base_ids = ids.slice([0..1, 0..n, 0..1]).reshape([1, n]);
+            // Logits whose softmax is the code itself: the latent decodes exactly these codes.
+            let mut logits = vec![0f32; n * codes];
+            for (t, id) in crate::tensors::ints(base_ids.clone())?.into_iter().enumerate() {
+                logits[t * codes + id as usize] = 1e4;
+            }
+            let base = BaseOutput { ids: base_ids, logits: Tensor::from_data(TensorData::new(logits, [1, n, codes]), &self.device) };
+            let text = self.embed_or_blank(std::slice::from_ref(request))?;
+            let mut rngs = SampleRngs::new(&[request.seed]);
+            let residual = match &self.residual {
+                Some(r) => generate_residual(r, &base, text, &[n], config, &mut rngs),
+                None => vec![],
+            };
+            let latent = self.latent(&base, &residual, &[n], config);
+            out.extend(self.crop(floats(self.decode.raw_features(latent))?, &[frames])?);
+        }
+        Ok(out)
+    }
+
     fn check_requests(&self, requests: &[Request]) -> Result<()> {
         if requests.iter().any(|r| r.text.trim().is_empty()) {
             return Err(PipelineError::Input("a prompt's text is empty".into()));

@@ -154,6 +154,11 @@ impl DifferentiableExpectation {
         self.vq.decode_latent(latent)
     }
 
+    /// Normalised features of raw ones `[b, frames, 263]` (the tokenizer's input).
+    pub fn normalize(&self, raw: Tensor<3>) -> Tensor<3> {
+        self.stats.normalize(raw)
+    }
+
     /// Raw (de-normalised) features `[b, 4 n, 263]` of a latent.
     pub fn raw_features(&self, latent: Tensor<3>) -> Tensor<3> {
         self.stats.denormalize(self.features(latent))

@@ -282,6 +282,10 @@ pub struct Report {
     pub base_summary: Option<Summary>,
     /// The base's motions as decoded, before the body stage.
     pub base_decoded_summary: Option<Summary>,
+    /// With `true_base`: the clips' own base-layer codes under generated residual layers, no
+    /// body stage ([`Generator::generate_on_true_base`]): the floor of any regularizer.
+    pub true_base: Option<Vec<Errors>>,
+    pub true_base_summary: Option<Summary>,
     /// The clips' own motions (control errors 0 up to rounding), with an evaluator.
     pub ground_truth_summary: Option<Summary>,
     /// The clips' own motions against the captions shifted by one case (a negative control:
@@ -443,6 +447,7 @@ pub fn run(
     optimization: &OptimizationConfig,
     regularize: bool,
     with_base: bool,
+    true_base: bool,
     evaluator: Option<&Evaluator>,
     progress: maskcontrol_control::Progress<'_>,
 ) -> Result<Report> {
@@ -492,6 +497,15 @@ pub fn run(
             .map(|(s, e, _, t, d)| (Some(s), Some(e), t, d))?,
         false => (None, None, None, None),
     };
+    let (true_base_summary, true_base) = match true_base {
+        true => {
+            let truth: Vec<Features> = cases.iter().map(|c| c.truth.clone()).collect();
+            let motions = generator.generate_on_true_base(&requests, &truth, config)?;
+            let per_case: Vec<Errors> = motions.iter().zip(&controls).map(|(m, c)| errors(c, &recover_from_ric(m))).collect();
+            (Some(summary(&cases, &per_case, reference.as_ref().map(|r| r.scores(&motions)))), Some(per_case))
+        }
+        false => (None, None),
+    };
     let step_trace = controlled_steps.map(|controlled| StepTraceRows { controlled, base: base_steps });
     let (ground_truth_summary, shuffled_ground_truth) = match &reference {
         Some(r) => {
@@ -510,6 +524,8 @@ pub fn run(
         convergence,
         base_summary,
         base_decoded_summary,
+        true_base,
+        true_base_summary,
         ground_truth_summary,
         shuffled_ground_truth,
         step_trace,

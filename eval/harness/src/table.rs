@@ -276,6 +276,9 @@ pub struct Settings {
     pub regularize: bool,
     /// Also the base alone, as the reference row.
     pub with_base: bool,
+    /// Also the regularizer's floor: the clips' own base-layer codes under generated residual
+    /// layers ([`crate::control::Report::true_base`]).
+    pub true_base: bool,
 }
 
 /// What an evaluation tells its caller as it goes, for progress bars and printed rows.
@@ -331,6 +334,7 @@ pub fn evaluate(
                 &settings.optimization,
                 settings.regularize,
                 settings.with_base,
+                settings.true_base,
                 evaluator,
                 &mut |t| observe(Event::Iterations(t.iterations)),
             )?;
@@ -343,6 +347,7 @@ pub fn evaluate(
                 (decoded_name.as_str(), report.decoded_summary.as_ref()),
                 (base_name.as_str(), report.base_summary.as_ref()),
                 (base_decoded_name.as_str(), report.base_decoded_summary.as_ref()),
+                ("true base codes, no body stage", report.true_base_summary.as_ref()),
             ];
             for (name, summary) in named.into_iter().filter_map(|(n, s)| s.map(|s| (n, s))) {
                 observe(Event::Row { protocol, clips, name, repeat, summary });
