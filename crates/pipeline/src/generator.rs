@@ -450,6 +450,9 @@ impl Generator {
     /// control error bounds what a regularizer can reach without optimisation.
     pub fn generate_on_true_base(&self, requests: &[Request], truth: &[Features], config: &GenerationConfig) -> Result<Vec<Features>> {
         self.check_requests(requests)?;
+        if truth.len() != requests.len() {
+            return Err(PipelineError::Input(format!("{} clips for {} requests", truth.len(), requests.len())));
+        }
         let codes = self.decode.num_codes();
         let mut out = Vec::with_capacity(requests.len());
         for (request, clip) in requests.iter().zip(truth) {
@@ -463,11 +466,8 @@ impl Generator {
             let n = ids.dims()[1];
             let base_ids = ids.slice([0..1, 0..n, 0..1]).reshape([1, n]);
             // Logits whose softmax is the code itself: the latent decodes exactly these codes.
-            let mut logits = vec![0f32; n * codes];
-            for (t, id) in crate::tensors::ints(base_ids.clone())?.into_iter().enumerate() {
-                logits[t * codes + id as usize] = 1e4;
-            }
-            let base = BaseOutput { ids: base_ids, logits: Tensor::from_data(TensorData::new(logits, [1, n, codes]), &self.device) };
+            let logits = base_ids.clone().reshape([n]).one_hot::<2>(codes).float().reshape([1, n, codes]) * 1e4;
+            let base = BaseOutput { ids: base_ids, logits };
             let text = self.embed_or_blank(std::slice::from_ref(request))?;
             let mut rngs = SampleRngs::new(&[request.seed]);
             let residual = match &self.residual {
