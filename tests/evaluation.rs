@@ -124,6 +124,16 @@ fn committed_evaluator_on_the_test_split_ground_truth() {
     let (floor, base) = (err("true base codes, no body stage"), err("base, 1 step"));
     assert!(floor < 0.6 * base && floor < 0.35, "true base codes {floor} m against the base's {base} m");
 
+    // The committed branch steers new motions under the default sampler (CFG 4, guidance `once`),
+    // alone and without the body stage: measured 0.238 m against the base's 0.289 (0.82x) on these
+    // 16 clips; an untrained branch is the base exactly (1.0x), the branch before 0.88x on 200.
+    let r = eval("control", &["--split", "test", "--clips", "16", "--protocol", "pelvis", "--preset", "off", "--body-iters", "0"]);
+    let rows = r["rows"].as_array().unwrap();
+    let err =
+        |name: &str| rows.iter().find(|row| row["name"] == name).unwrap_or_else(|| panic!("{name} in {r}"))["avg_err_m"].as_f64().unwrap();
+    let (steered, base) = (err("regularizer"), err("base"));
+    assert!(steered < 0.9 * base, "the regularizer alone {steered} m against the base's {base} m");
+
     // The physical text checks on the same data: prompts no training caption contains, the
     // real clips pass the marks taken from the train split, and the model beats both negative
     // controls clearly (measured: 57 % against 3 % and 20 %; ground truth 92 %).

@@ -41,6 +41,13 @@ pub struct RegularizerLoss {
     /// Of the straight-through Gumbel softmax's backward pass.
     #[serde(default = "one")]
     pub temperature: f64,
+    /// The classifier-free guidance scale the control loss sees (1: none, the reference's). At
+    /// `s > 1` the control loss decodes `c_r + (s - 1) (c - u)`, the logits guidance `once`
+    /// samples from at scale `s`, with the frozen base's text direction `c - u` held fixed; the
+    /// cross-entropy stays on the branch's own `c_r`. Issue 37: CFG 4 drowns the change of a
+    /// branch trained at scale 1, even one that has memorised its clips.
+    #[serde(default = "one")]
+    pub guidance: f64,
 }
 
 fn one() -> f64 {
@@ -97,6 +104,9 @@ impl RegularizerTrainConfig {
             return Err(TrainError::Config(format!("{origin}: batch_size and iterations must be positive")));
         }
         c.data.check(true, origin)?;
+        if !(c.loss.guidance >= 1.0 && c.loss.guidance.is_finite()) {
+            return Err(TrainError::Config(format!("{origin}: [loss] guidance is {}; give a scale of at least 1", c.loss.guidance)));
+        }
         Ok(c)
     }
 }
@@ -180,14 +190,19 @@ impl RegularizerTask {
         // No text dropout: the reference trains the branch with the model in eval mode.
         let text = batch.text_tensor(self.shared.train.dim, device);
         let signal = control_signal(&targets, current_from_ids(des, input.clone()), &self.model_config.joints);
-        let logits = branch.logits(base, base.embed_ids(input), text, padding.clone(), signal);
+        let embeddings = base.embed_ids(input);
+        let logits = branch.logits(base, embeddings.clone(), text.clone(), padding.clone(), signal);
+        let steered = match self.config.loss.guidance {
+            s if s > 1.0 => logits.clone() + text_direction(base, embeddings, text, padding.clone()) * (s - 1.0),
+            _ => logits.clone(),
+        };
         let joints = match self.config.loss.decode {
-            ControlDecode::Expectation => des.joints_of_logits(logits.clone(), None, &padding, 1.0, None),
+            ControlDecode::Expectation => des.joints_of_logits(steered, None, &padding, 1.0, None),
             ControlDecode::StraightThrough => {
-                let [b, n, c] = logits.dims();
+                let [b, n, c] = steered.dims();
                 let seeds: Vec<u64> = (0..b).map(|_| rng.random::<u64>()).collect();
                 let gumbel = SampleRngs::new(&seeds).gumbel_tensor(n, c, device);
-                des.joints(des.straight_through_latent(logits.clone(), &padding, self.config.loss.temperature, gumbel))
+                des.joints(des.straight_through_latent(steered, &padding, self.config.loss.temperature, gumbel))
             }
         };
         let l1 = control_l1(joints, &targets);
@@ -215,6 +230,14 @@ impl RegularizerTask {
         let latent = maskcontrol_rvq::expectation::zero_padding(des.code_latent(&[ids], 0), &padding);
         control_l1(des.joints(latent), targets).into_scalar::<f32>() as f64
     }
+}
+
+/// The frozen base's text direction `c - u` `[b, n, codes]`: its logits with the caption less
+/// its logits with the null text, detached (guidance's pull, which the branch does not change).
+fn text_direction(base: &MaskTransformer, embeddings: Tensor<3>, text: Tensor<2>, padding: Tensor<2, Bool>) -> Tensor<3> {
+    let null = text.zeros_like();
+    let cond = base.forward_embeddings(embeddings.clone(), text, padding.clone());
+    (cond - base.forward_embeddings(embeddings, null, padding)).detach()
 }
 
 /// `input` `[b, n]` with the mask id at every non-pad position of the samples `blank` names.
@@ -318,11 +341,26 @@ mod tests {
         for (name, text) in [
             ("regularizer.toml", include_str!("../../configs/cpu/regularizer.toml")),
             ("regularizer-straight-through.toml", include_str!("../../configs/cpu/regularizer-straight-through.toml")),
+            ("regularizer-guided.toml", include_str!("../../configs/cpu/regularizer-guided.toml")),
             ("paper/regularizer.toml", include_str!("../../configs/paper/regularizer.toml")),
         ] {
             let c = RegularizerTrainConfig::parse(text, name).unwrap_or_else(|e| panic!("{name}: {e}"));
-            assert_eq!(c.loss.decode == ControlDecode::StraightThrough, name.contains("straight"), "{name}");
+            let straight = name.contains("straight") || name.contains("guided");
+            assert_eq!(c.loss.decode == ControlDecode::StraightThrough, straight, "{name}");
+            assert_eq!(c.loss.guidance, if name.contains("guided") { 4.0 } else { 1.0 }, "{name}");
         }
+    }
+
+    #[test]
+    fn a_guidance_below_one_is_refused() {
+        let text = include_str!("../../configs/cpu/regularizer-straight-through.toml");
+        for scale in ["0.5", "nan", "inf"] {
+            let bad = text.replace("temperature = 1.0", &format!("temperature = 1.0\nguidance = {scale}"));
+            let e = RegularizerTrainConfig::parse(&bad, "bad.toml").expect_err("refused").to_string();
+            assert!(e.contains("bad.toml") && e.contains("guidance"), "{e}");
+        }
+        let four = text.replace("temperature = 1.0", "temperature = 1.0\nguidance = 4.0");
+        assert_eq!(RegularizerTrainConfig::parse(&four, "four.toml").unwrap().loss.guidance, 4.0);
     }
 
     #[test]
