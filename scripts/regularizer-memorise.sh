@@ -10,7 +10,10 @@
 # beside it. Writes docs/results/issue37/memorise-*.json; ~12 min of training, ~2 min of
 # evaluation on 2 cores. A run or JSON that exists is kept.
 #
-#   scripts/regularizer-memorise.sh
+#   scripts/regularizer-memorise.sh [--guided]
+#
+# --guided: the recipe of configs/cpu/regularizer-guided.toml instead (the control loss under
+# CFG 4's text direction; runs/overfit-32-guided, memorise-guided-*.json).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin="${MASKCONTROL_BIN:-target/debug/maskcontrol}"
@@ -18,6 +21,11 @@ src=data/bandai-namco-hml
 data=data/overfit-32
 run=runs/overfit-32
 out=docs/results/issue37
+recipe=configs/cpu/regularizer-straight-through.toml
+tag_memorised=memorised
+if [ "${1:-}" = --guided ]; then
+  run=runs/overfit-32-guided recipe=configs/cpu/regularizer-guided.toml tag_memorised=guided
+fi
 [ -e "$src/train.txt" ] || { echo "$src: prepare the data first (README, 'Data')" >&2; exit 1; }
 if [ ! -e "$data/train.txt" ]; then
   rm -rf "$data.tmp" && mkdir -p "$data.tmp"
@@ -38,12 +46,21 @@ EOF
   mv "$data.tmp" "$data"
 fi
 if [ ! -e "$run/regularizer.safetensors" ]; then
-  config=runs/overfit-32.toml
+  config=$run.toml
   sed -e "s#^dataset = .*#dataset = \"$data\"#" -e 's#^iterations = .*#iterations = 400#' \
     -e "s#^out = .*#out = \"$run\"#" -e 's#^validate_every = .*#validate_every = 100000#' \
-    -e 's#^milestones = .*#milestones = [100000]#' configs/cpu/regularizer-straight-through.toml > "$config"
+    -e 's#^milestones = .*#milestones = [100000]#' "$recipe" > "$config"
   "$bin" train regularizer --config "$config" --quiet
+  # Read as models/cpu reads its branch.
+  [ "$tag_memorised" = guided ] && python3 - "$run/regularizer.json" <<'EOF'
+import json, sys
+d = json.load(open(sys.argv[1]))
+d["guidance"] = "once"
+json.dump(d, open(sys.argv[1], "w"), indent=2)
+EOF
 fi
+models=("$run" models/cpu)
+[ "$tag_memorised" = guided ] && models=("$run")
 every=(--data "$data" --split train --clips 16 --protocol pelvis --density 100% --preset off --body-iters 0)
 settings=(
   "fit:--steps 1 --cfg 1 --temperature 0.05"
@@ -58,8 +75,8 @@ settings=(
 for s in "${settings[@]}"; do
   name=${s%%:*}
   read -r -a args <<< "${s#*:}"
-  for model in "$run" models/cpu; do
-    tag=$([ "$model" = "$run" ] && echo memorised || echo cpu)
+  for model in "${models[@]}"; do
+    tag=$([ "$model" = "$run" ] && echo $tag_memorised || echo cpu)
     json="$out/memorise-$tag-$name.json"
     extra=()
     [ "$tag" = cpu ] && extra=(--no-base)
@@ -68,15 +85,17 @@ for s in "${settings[@]}"; do
       --json "$json.tmp" > /dev/null && mv "$json.tmp" "$json"; }
   done
 done
-python3 - "$out" "${settings[@]}" <<'EOF'
-import json, sys
-out, settings = sys.argv[1], [s.split(":")[0] for s in sys.argv[2:]]
+python3 - "$out" "$tag_memorised" "${settings[@]}" <<'EOF'
+import json, os, sys
+out, tag, settings = sys.argv[1], sys.argv[2], [s.split(":")[0] for s in sys.argv[3:]]
 def mean(r, key):
     rows = r.get(key) or []
     return sum(x["mean"] for x in rows) / len(rows) if rows else float("nan")
-print(f"{'setting':<20} {'memorised':>10} {'base':>8} {'models/cpu':>11}")
+print(f"{'setting':<20} {tag:>10} {'base':>8} {'models/cpu':>11}")
 for name in settings:
-    m = json.load(open(f"{out}/memorise-memorised-{name}.json"))["reports"][0]
+    if not os.path.exists(f"{out}/memorise-{tag}-{name}.json"):
+        continue
+    m = json.load(open(f"{out}/memorise-{tag}-{name}.json"))["reports"][0]
     c = json.load(open(f"{out}/memorise-cpu-{name}.json"))["reports"][0]
     print(f"{name:<20} {mean(m, 'controlled'):>9.3f}m {mean(m, 'base'):>7.3f}m {mean(c, 'controlled'):>10.3f}m")
 floor = json.load(open(f"{out}/memorise-memorised-fit.json"))["reports"][0]
