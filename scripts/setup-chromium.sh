@@ -14,4 +14,6 @@ fi
 echo "installing Chromium (Debian's chromium package) for the studio's browser test"
 export DEBIAN_FRONTEND=noninteractive
 apt-get install -y --no-install-recommends chromium >/dev/null || { apt-get update -q >/dev/null && apt-get install -y --no-install-recommends chromium >/dev/null; }
+# The downloaded .debs are not needed once installed (a CI disk can be short: .ci/run).
+apt-get clean
 command -v chromium >/dev/null

@@ -118,9 +118,7 @@ fn committed_evaluator_on_the_test_split_ground_truth() {
             "--true-base",
         ],
     );
-    let rows = r["rows"].as_array().unwrap();
-    let err =
-        |name: &str| rows.iter().find(|row| row["name"] == name).unwrap_or_else(|| panic!("{name} in {r}"))["avg_err_m"].as_f64().unwrap();
+    let err = |name: &str| row_value(&r, name, "avg_err_m");
     let (floor, base) = (err("true base codes, no body stage"), err("base, 1 step"));
     assert!(floor < 0.6 * base && floor < 0.35, "true base codes {floor} m against the base's {base} m");
 
@@ -128,9 +126,7 @@ fn committed_evaluator_on_the_test_split_ground_truth() {
     // alone and without the body stage: measured 0.238 m against the base's 0.289 (0.82x) on these
     // 16 clips; an untrained branch is the base exactly (1.0x), the branch before 0.88x on 200.
     let r = eval("control", &["--split", "test", "--clips", "16", "--protocol", "pelvis", "--preset", "off", "--body-iters", "0"]);
-    let rows = r["rows"].as_array().unwrap();
-    let err =
-        |name: &str| rows.iter().find(|row| row["name"] == name).unwrap_or_else(|| panic!("{name} in {r}"))["avg_err_m"].as_f64().unwrap();
+    let err = |name: &str| row_value(&r, name, "avg_err_m");
     let (steered, base) = (err("regularizer"), err("base"));
     assert!(steered < 0.9 * base, "the regularizer alone {steered} m against the base's {base} m");
 
@@ -138,12 +134,18 @@ fn committed_evaluator_on_the_test_split_ground_truth() {
     // real clips pass the marks taken from the train split, and the model beats both negative
     // controls clearly (measured: 57 % against 3 % and 20 %; ground truth 92 %).
     let r = eval("text-checks", &["--seeds", "3"]);
-    let rows = r["rows"].as_array().unwrap();
-    let rate = |name: &str| rows.iter().find(|row| row["name"] == name).unwrap()["pass_rate"].as_f64().unwrap();
-    assert!(rows[0]["results"].as_array().unwrap().iter().all(|p| p["in_training_captions"] == false), "{r}");
+    let rate = |name: &str| row_value(&r, name, "pass_rate");
+    assert!(r["rows"][0]["results"].as_array().unwrap().iter().all(|p| p["in_training_captions"] == false), "{r}");
     assert!(r["ground_truth_pass_rate"].as_f64().unwrap() >= 0.8, "{r}");
     let (model_rate, shuffled, no_text) = (rate("model"), rate("shuffled prompts"), rate("no text (guidance scale 0)"));
     assert!(model_rate >= 0.4 && model_rate >= shuffled.max(no_text) + 0.2, "model {model_rate}, shuffled {shuffled}, no text {no_text}");
+}
+
+/// `field` of the row called `name` in an evaluation report's `rows`.
+fn row_value(report: &serde_json::Value, name: &str, field: &str) -> f64 {
+    let rows = report["rows"].as_array().unwrap_or_else(|| panic!("no rows in {report}"));
+    let row = rows.iter().find(|row| row["name"] == name).unwrap_or_else(|| panic!("no row {name} in {report}"));
+    row[field].as_f64().unwrap_or_else(|| panic!("no {field} in row {name}"))
 }
 
 /// `plot` on the committed reports: a PNG of the expected size; a report missing a row's

@@ -235,9 +235,8 @@ impl RegularizerTask {
 /// The frozen base's text direction `c - u` `[b, n, codes]`: its logits with the caption less
 /// its logits with the null text, detached (guidance's pull, which the branch does not change).
 fn text_direction(base: &MaskTransformer, embeddings: Tensor<3>, text: Tensor<2>, padding: Tensor<2, Bool>) -> Tensor<3> {
-    let null = text.zeros_like();
-    let cond = base.forward_embeddings(embeddings.clone(), text, padding.clone());
-    (cond - base.forward_embeddings(embeddings, null, padding)).detach()
+    let uncond = base.forward_null_text(embeddings.clone(), &text, padding.clone());
+    (base.forward_embeddings(embeddings, text, padding) - uncond).detach()
 }
 
 /// `input` `[b, n]` with the mask id at every non-pad position of the samples `blank` names.
@@ -351,27 +350,25 @@ mod tests {
         }
     }
 
+    /// The straight-through config with `line` added after its line starting `after`: refused
+    /// for each bad value, with the file and `key` named; accepted for `good`.
+    fn check_refusals(after: &str, key: &str, bad: &[&str], good: &str) -> RegularizerTrainConfig {
+        let text = include_str!("../../configs/cpu/regularizer-straight-through.toml");
+        let with = |value: &str| text.replacen(after, &format!("{after}\n{key} = {value}"), 1);
+        for value in bad {
+            let e = RegularizerTrainConfig::parse(&with(value), "bad.toml").expect_err(value).to_string();
+            assert!(e.contains("bad.toml") && e.contains(key), "{value}: {e}");
+        }
+        RegularizerTrainConfig::parse(&with(good), "good.toml").unwrap()
+    }
+
     #[test]
     fn a_guidance_below_one_is_refused() {
-        let text = include_str!("../../configs/cpu/regularizer-straight-through.toml");
-        for scale in ["0.5", "nan", "inf"] {
-            let bad = text.replace("temperature = 1.0", &format!("temperature = 1.0\nguidance = {scale}"));
-            let e = RegularizerTrainConfig::parse(&bad, "bad.toml").expect_err("refused").to_string();
-            assert!(e.contains("bad.toml") && e.contains("guidance"), "{e}");
-        }
-        let four = text.replace("temperature = 1.0", "temperature = 1.0\nguidance = 4.0");
-        assert_eq!(RegularizerTrainConfig::parse(&four, "four.toml").unwrap().loss.guidance, 4.0);
+        assert_eq!(check_refusals("temperature = 1.0", "guidance", &["0.5", "nan", "inf"], "4.0").loss.guidance, 4.0);
     }
 
     #[test]
     fn a_share_outside_zero_to_one_is_refused() {
-        let text = include_str!("../../configs/cpu/regularizer-straight-through.toml");
-        for share in ["0", "1.5", "nan"] {
-            let bad = text.replace("max_frames = 196", &format!("max_frames = 196\ntrain_share = {share}"));
-            let e = RegularizerTrainConfig::parse(&bad, "bad.toml").expect_err("refused").to_string();
-            assert!(e.contains("bad.toml") && e.contains("train_share"), "{e}");
-        }
-        let half = text.replace("max_frames = 196", "max_frames = 196\ntrain_share = 0.5");
-        assert_eq!(RegularizerTrainConfig::parse(&half, "half.toml").unwrap().data.train_share, 0.5);
+        assert_eq!(check_refusals("max_frames = 196", "train_share", &["0", "1.5", "nan"], "0.5").data.train_share, 0.5);
     }
 }

@@ -92,6 +92,11 @@ impl MaskTransformer {
         self.forward_injected(embeddings, text, padding, &Injections::none())
     }
 
+    /// The unconditional logits: the null text (zeros, the text dropout's stand-in) for `text`.
+    pub fn forward_null_text(&self, embeddings: Tensor<3>, text: &Tensor<2>, padding: Tensor<2, Bool>) -> Tensor<3> {
+        self.forward_embeddings(embeddings, text.zeros_like(), padding)
+    }
+
     pub fn forward_ids(&self, ids: Tensor<2, Int>, text: Tensor<2>, padding: Tensor<2, Bool>) -> Tensor<3> {
         self.forward_embeddings(self.embed_ids(ids), text, padding)
     }
