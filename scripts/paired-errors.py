@@ -1,12 +1,13 @@
 #!/usr/bin/env python3
 """Paired comparison of `eval control --json` reports, case by case.
 
-    scripts/paired-errors.py REPORT.json [REPORT.json ...] [--base-from REPORT.json]
+    scripts/paired-errors.py REPORT.json [REPORT.json ...] [--base-from REPORT.json [--controlled]]
 
 For every protocol report: the controlled row's and the base's mean error, their paired
 difference with its standard error (the same clips, targets and seeds in both rows), the ratio,
 and the same per density. `--base-from` takes the base row from another report of the same
-cases (a run with --no-base against the default run's base); the cases must match.
+cases (a run with --no-base against the default run's base); the cases must match. With `--controlled` that report's controlled row
+stands in for the base (one setting of the branch against another).
 """
 import json
 import math
@@ -48,7 +49,10 @@ def label(density):
 
 
 def main(argv):
-    base_from = None
+    base_from, base_row = None, "base"
+    if "--controlled" in argv:
+        argv.remove("--controlled")
+        base_row = "controlled"
     if "--base-from" in argv:
         i = argv.index("--base-from")
         base_from = json.load(open(argv[i + 1]))
@@ -61,11 +65,11 @@ def main(argv):
             base_report = base_from["reports"][k] if base_from else r
             if base_from and [c["clip"] for c in base_report["cases"]] != [c["clip"] for c in r["cases"]]:
                 sys.exit(f"{path}: its cases differ from the --base-from report's")
-            if not base_report.get("base"):
+            if not base_report.get(base_row):
                 print(f"{path} [{r['protocol']}]: no base row (use --base-from)")
                 continue
             ctrl = [c["mean"] for c in r["controlled"]]
-            base = [c["mean"] for c in base_report["base"]]
+            base = [c["mean"] for c in base_report[base_row]]
             print(f"{path} [{r['protocol']}]")
             print(line("all", ctrl, base))
             densities = [c["density"] for c in r["cases"]]

@@ -68,10 +68,6 @@ pub struct ControlArgs {
     /// [default: the model folder's (its `regularizer.json`), `both` if it names none].
     #[arg(long, value_enum)]
     control_guidance: Option<ControlGuidance>,
-    /// What multiplies the Logits Regularizer's change to the guided logits (1: as trained, 0:
-    /// none; as ControlNet's conditioning scale) [default: the model folder's, 1 if it names none].
-    #[arg(long)]
-    control_strength: Option<f64>,
     /// Also a row with each clip's own base-layer codes under generated residual layers (no
     /// body stage): the closest any Logits Regularizer, which steers the base layer, can get.
     #[arg(long)]
@@ -304,9 +300,7 @@ fn control(io: EvalIo, a: &ControlArgs, backend: Option<Backend>) -> Result<()> 
     );
     let (model, dataset, generator) = load(&io, backend)?;
     let folder = generator.regularizer_settings();
-    let strength = a.control_strength.unwrap_or(folder.strength);
-    anyhow::ensure!(strength.is_finite() && strength >= 0.0, "--control-strength is {strength}; give a finite number of at least 0");
-    let settings = RegularizerSettings { guidance: a.control_guidance.unwrap_or(folder.guidance), strength };
+    let settings = RegularizerSettings { guidance: a.control_guidance.unwrap_or(folder.guidance) };
     let generator = generator.with_step_trace(a.trace.is_some()).with_regularizer_settings(settings);
     let regularize = generator.regularizer_joints().is_some() && !a.no_regularizer;
     if !regularize && optimization.is_off() {

@@ -3,7 +3,7 @@
 use burn::prelude::*;
 use maskcontrol_mmm::generate::{MaskedModel, StepInput};
 use maskcontrol_mmm::nn::guided;
-use maskcontrol_mmm::{Injections, MaskTransformer};
+use maskcontrol_mmm::MaskTransformer;
 use maskcontrol_rvq::DifferentiableExpectation;
 
 use maskcontrol_motion::ControlTargets;
@@ -45,26 +45,8 @@ impl LogitsRegularizer {
         })
     }
 
-    /// Guided logits with the branch where `settings.guidance` puts it ([`ControlGuidance`]),
-    /// its change to the base's guided logits times `settings.strength`.
+    /// Guided logits with the branch where `guidance` puts it ([`ControlGuidance`]).
     pub fn forward_guided_as(
-        &self,
-        settings: RegularizerSettings,
-        embeddings: Tensor<3>,
-        text: Tensor<2>,
-        padding: Tensor<2, Bool>,
-        signal: Tensor<3>,
-        scale: f64,
-    ) -> Tensor<3> {
-        let steered = self.forward_guided_branch(settings.guidance, embeddings.clone(), text.clone(), padding.clone(), signal, scale);
-        if settings.strength == 1.0 {
-            return steered;
-        }
-        let base = self.base.forward_guided(embeddings, text, padding, scale, &Injections::none());
-        base.clone() + (steered - base) * settings.strength
-    }
-
-    fn forward_guided_branch(
         &self,
         guidance: ControlGuidance,
         embeddings: Tensor<3>,
@@ -90,18 +72,9 @@ impl LogitsRegularizer {
 
 /// How a [`Regularized`] model reads its inputs at generation (the defaults are the
 /// reference's; a model folder's branch may name its guidance).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RegularizerSettings {
     pub guidance: ControlGuidance,
-    /// What multiplies the branch's change to the base's guided logits (1: as trained; 0: the
-    /// base), as ControlNet's conditioning scale; other than 1 costs the base's guided passes.
-    pub strength: f64,
-}
-
-impl Default for RegularizerSettings {
-    fn default() -> Self {
-        Self { guidance: ControlGuidance::default(), strength: 1.0 }
-    }
 }
 
 /// A regularizer bound to one request's targets, for the unmasking loop: each step decodes the
@@ -128,7 +101,7 @@ impl MaskedModel for Regularized<'_> {
         let current = current_from_logits(self.des, input.previous_logits, input.is_mask, self.temperature);
         let signal = control_signal(self.targets, current, self.joints);
         let (embeddings, text, padding) = (input.embeddings.clone(), input.text.clone(), input.padding.clone());
-        self.model.forward_guided_as(self.settings, embeddings, text, padding, signal, input.cond_scale)
+        self.model.forward_guided_as(self.settings.guidance, embeddings, text, padding, signal, input.cond_scale)
     }
 }
 
@@ -199,8 +172,7 @@ mod tests {
             let reg_guided = model.forward_guided(emb.clone(), text.clone(), padding.clone(), signal.clone(), 4.0);
             assert!(max_diff(reg_guided, plain_guided.clone()) <= 1e-5);
             for guidance in [ControlGuidance::Conditional, ControlGuidance::Once] {
-                let settings = RegularizerSettings { guidance, strength: 1.0 };
-                let g = model.forward_guided_as(settings, emb.clone(), text.clone(), padding.clone(), signal.clone(), 4.0);
+                let g = model.forward_guided_as(guidance, emb.clone(), text.clone(), padding.clone(), signal.clone(), 4.0);
                 assert!(max_diff(g, plain_guided.clone()) <= 1e-5, "{guidance:?}");
             }
         }
@@ -220,36 +192,6 @@ mod tests {
         let r = unmask(&regularized, text, &lens, n, &generation, &mut SampleRngs::new(&[1, 2, 3]), &mut NoHook);
         assert!(max_diff(a.logits, r.logits) <= 1e-5);
         assert_eq!(a.ids.into_data(), r.ids.into_data());
-    }
-
-    #[test]
-    fn strength_scales_the_branch_change_to_the_guided_logits() {
-        // Autodiff only because `nudge` makes trainable weights.
-        let device = Device::flex().autodiff();
-        device.seed(4);
-        let config = config().with_encoder_dropout(0.0);
-        let base = config.base.init(&device);
-        let mut branch = ControlBranch::from_base(&base, &config, &device);
-        branch.first_zero = nudge(branch.first_zero.clone());
-        branch.mid_zero = branch.mid_zero.clone().into_iter().map(nudge).collect();
-        let (des, model) = (tokenizer(&device), LogitsRegularizer::new(base, branch));
-        let (b, n) = (2, 8);
-        let emb = model.base.embed_ids(Tensor::<2>::random([b, n], Distribution::Uniform(0.0, 34.0), &device).int());
-        let text = Tensor::<2>::random([b, config.base.text_dim], Distribution::Normal(0.0, 1.0), &device);
-        let padding = padding_mask(&[8, 5], n, &device);
-        let current = des.joints(Tensor::random([b, n, 16], Distribution::Normal(0.0, 1.0), &device));
-        let signal = control_signal(&random_targets(b, 4 * n, 0.3, 1.0, &device), current, &config.joints);
-        let base = model.base.forward_guided(emb.clone(), text.clone(), padding.clone(), 4.0, &Injections::none());
-        for guidance in [ControlGuidance::Both, ControlGuidance::Conditional, ControlGuidance::Once] {
-            let at = |strength| {
-                let settings = RegularizerSettings { guidance, strength };
-                model.forward_guided_as(settings, emb.clone(), text.clone(), padding.clone(), signal.clone(), 4.0)
-            };
-            let change = at(1.0) - base.clone();
-            assert!(change.clone().abs().max().into_scalar::<f32>() > 1e-3, "{guidance:?}: a nudged branch steers");
-            assert!(max_diff(at(0.0), base.clone()) <= 1e-4, "{guidance:?}: strength 0 is the base");
-            assert!(max_diff(at(2.5), base.clone() + change * 2.5) <= 1e-4, "{guidance:?}: strength 2.5");
-        }
     }
 
     /// The ids of every float parameter of a module.
