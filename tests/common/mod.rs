@@ -91,14 +91,28 @@ pub fn prepare_clips(root: &Path, clips: &[&str]) -> PathBuf {
     out
 }
 
-/// The whole Bandai-Namco dataset as `scripts/prepare-bandai.sh` builds it (mirrored), prepared
-/// once per test binary into a temporary folder that lives as long as the process, for the
-/// tests that read a whole split.
+/// The whole Bandai-Namco dataset as `scripts/prepare-bandai.sh` builds it (mirrored), for the
+/// tests that read a whole split: prepared once per build of the binary into cargo's temporary
+/// folder under target/ (760 MB), where later runs find it. A temporary directory held by a
+/// static was never removed: statics are not dropped, and every test run left a copy behind.
 pub fn full_dataset() -> &'static Path {
-    static DATASET: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
-    let (_, data) = DATASET.get_or_init(|| {
-        let root = tempfile::tempdir().unwrap();
-        let data = root.path().join("bandai-namco-hml");
+    static DATASET: OnceLock<PathBuf> = OnceLock::new();
+    DATASET.get_or_init(|| {
+        let bin = Path::new(env!("CARGO_BIN_EXE_maskcontrol"));
+        let built = std::fs::metadata(bin).and_then(|m| m.modified()).expect("the maskcontrol binary's time");
+        let stamp = built.duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos();
+        let root = Path::new(env!("CARGO_TARGET_TMPDIR"));
+        let data = root.join(format!("bandai-namco-hml-{stamp}"));
+        if data.join("prepare.json").exists() {
+            return data;
+        }
+        // Copies for other builds are stale.
+        for entry in std::fs::read_dir(root).unwrap().flatten() {
+            if entry.file_name().to_string_lossy().starts_with("bandai-namco-hml-") {
+                let _ = std::fs::remove_dir_all(entry.path());
+            }
+        }
+        let partial = root.join(format!("partial-{}", std::process::id()));
         let o = maskcontrol(&[
             "prepare",
             "bvh",
@@ -108,12 +122,13 @@ pub fn full_dataset() -> &'static Path {
             "bandai-namco",
             "--mirror",
             "--out",
-            path_str(&data),
+            path_str(&partial.join("bandai-namco-hml")),
         ]);
         assert!(o.status.success(), "{}", stderr(&o));
-        (root, data)
-    });
-    data
+        std::fs::rename(partial.join("bandai-namco-hml"), &data).unwrap();
+        let _ = std::fs::remove_dir_all(&partial);
+        data
+    })
 }
 
 /// The `loss` of every line of a run's `metrics.jsonl` that has one.
