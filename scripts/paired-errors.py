@@ -6,8 +6,9 @@
 For every protocol report: the controlled row's and the base's mean error, their paired
 difference with its standard error (the same clips, targets and seeds in both rows), the ratio,
 and the same per density. `--base-from` takes the base row from another report of the same
-cases (a run with --no-base against the default run's base); the cases must match. With `--controlled` that report's controlled row
-stands in for the base (one setting of the branch against another).
+cases (a run with --no-base against the default run's base); the cases must match. With
+`--controlled` that report's controlled row stands in for the base (one setting of the branch
+against another).
 """
 import json
 import math

@@ -32,7 +32,6 @@ def at(f):
 print(json.dumps({"version": 1, "length": 196, "text": "a person walks",
                   "targets": [{"joint": "pelvis", "frames": frames, "positions": [at(f) for f in frames]}]}))
 EOF
-  with=() without=()
   for seed in $(seq 0 $((seeds - 1))); do
     for flag in "" --no-regularizer; do
       out="$work/$turn-$seed$flag"

@@ -106,9 +106,10 @@ pub fn full_dataset() -> &'static Path {
         if data.join("prepare.json").exists() {
             return data;
         }
-        // Copies for other builds are stale.
+        // Copies for other builds are stale, and so is what an interrupted run left half-written.
         for entry in std::fs::read_dir(root).unwrap().flatten() {
-            if entry.file_name().to_string_lossy().starts_with("bandai-namco-hml-") {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if name.starts_with("bandai-namco-hml-") || name.starts_with("partial-") {
                 let _ = std::fs::remove_dir_all(entry.path());
             }
         }

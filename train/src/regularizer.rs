@@ -350,7 +350,7 @@ mod tests {
         }
     }
 
-    /// The straight-through config with `line` added after its line starting `after`: refused
+    /// The straight-through config with `key = value` added after the text `after`: refused
     /// for each bad value, with the file and `key` named; accepted for `good`.
     fn check_refusals(after: &str, key: &str, bad: &[&str], good: &str) -> RegularizerTrainConfig {
         let text = include_str!("../../configs/cpu/regularizer-straight-through.toml");
