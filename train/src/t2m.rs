@@ -307,6 +307,39 @@ mod tests {
         }
     }
 
+    #[test]
+    fn bent_copies_are_retokenized_walks_on_turned_paths_with_the_originals_captions() {
+        use burn::tensor::Distribution;
+        let device = Device::flex();
+        let x = Tensor::<3>::random([1, 32, FEATURE_DIM], Distribution::Normal(0.0, 1.0), &device);
+        let vq = maskcontrol_rvq::RvqVaeConfig::tiny().init(&device).initialize_codebooks(x);
+        let normalizer = Normalizer::new(vec![0.0; FEATURE_DIM], vec![1.0; FEATURE_DIM]).unwrap();
+        // A straight walk, 5 cm per frame, and a clip without features (never bent).
+        let mut frame = [0.0; FEATURE_DIM];
+        frame[2] = 0.05;
+        let walk: Vec<f32> = Features { frames: vec![frame; 32] }.to_flat();
+        let mut data = samples(&["walk".into(), "plain".into()]);
+        data.samples[0] = Sample {
+            id: "walk".into(),
+            tokens: tokens_of(&vq, &normalizer, &vec![frame; 32], &device).unwrap(),
+            captions: vec![0],
+            frames: 32,
+            features: Some(walk),
+        };
+        data.add_bent_copies(&vq, &normalizer, 2, 1.0, 7, &device).unwrap();
+        assert_eq!(kept(&data), ["walk", "plain", "walk~bent0", "walk~bent1"].map(String::from).into());
+        for bent in &data.samples[2..] {
+            let f = Features::from_flat(bent.features.as_ref().unwrap()).unwrap();
+            // Turned by at most 1 rad/m over the 1.55 m walked, and not at all in the root's frame.
+            let turn: f64 = 2.0 * f.frames.iter().map(|x| x[0]).sum::<f64>();
+            assert!(turn != 0.0 && turn.abs() <= 1.0 * 0.05 * 32.0 + 1e-9, "{turn}");
+            let walked = Features::from_flat(data.samples[0].features.as_ref().unwrap()).unwrap();
+            assert!(f.frames.iter().zip(&walked.frames).all(|(x, y)| x[1..193] == y[1..193]));
+            assert_eq!((bent.tokens.len(), bent.frames, &bent.captions), (8, 32, &vec![0]));
+            assert_eq!(bent.tokens, tokens_of(&vq, &normalizer, &f.frames, &device).unwrap());
+        }
+    }
+
     fn kept(data: &TextMotion) -> BTreeSet<String> {
         data.samples.iter().map(|s| s.id.clone()).collect()
     }
