@@ -210,7 +210,7 @@ fn the_regularizer_trains_on_a_frozen_base() {
         std::fs::write(
             &path,
             format!(
-                "[model]\npreset = \"tiny\"\n[data]\ndataset = \"{}\"\nvq = \"{}\"\ntext_encoder = \"{}\"\nbatch_size = 8\nmin_frames = 16\n[control]\nmode = \"cross\"\n[loss]\nxent = 0.1\nctrl = 0.9\n[optim]\nlr = 3e-3\nwarmup_iters = 5\n[run]\niterations = 20\nseed = 5\nout = \"{}\"\nlog_every = 1\nvalidate_every = 20\ncheckpoint_every = 1000\n",
+                "[model]\npreset = \"tiny\"\n[data]\ndataset = \"{}\"\nvq = \"{}\"\ntext_encoder = \"{}\"\nbatch_size = 8\nmin_frames = 16\n[control]\nmode = \"cross\"\n[loss]\nxent = 0.1\nctrl = 0.9\nguidance = 4.0\n[bend]\ncopies = 1\nmax_curvature = 1.0\n[optim]\nlr = 3e-3\nwarmup_iters = 5\n[run]\niterations = 20\nseed = 5\nout = \"{}\"\nlog_every = 1\nvalidate_every = 20\ncheckpoint_every = 1000\n",
                 dataset.display(),
                 from.display(),
                 text_encoder().display(),
@@ -235,6 +235,9 @@ fn the_regularizer_trains_on_a_frozen_base() {
     // recorded against that base.
     assert_eq!(std::fs::read(out.join("mmm.safetensors")).unwrap(), std::fs::read(base.join("mmm.safetensors")).unwrap());
     let manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    // Trained under guidance, the folder reads the branch as that loss did (`once`).
+    let reg_config: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("regularizer.json")).unwrap()).unwrap();
+    assert_eq!(reg_config["guidance"], "once", "{reg_config}");
     let reg = &manifest["components"]["regularizer"];
     assert_eq!(reg["base"], manifest["components"]["mmm"]["sha256"], "{manifest}");
     assert!(reg["base"].as_str().is_some_and(|s| s.len() == 64));

@@ -14,7 +14,7 @@ use maskcontrol_motion::FEATURE_DIM;
 use maskcontrol_pipeline::model_dir::{copy_component, set_base, set_text_encoder, write_component, Component, ModelDir};
 use maskcontrol_regularizer::masks::sample_masks;
 use maskcontrol_regularizer::signal::current_from_ids;
-use maskcontrol_regularizer::{control_signal, ControlBranch, ControlMode, LogitsRegularizerConfig};
+use maskcontrol_regularizer::{control_signal, ControlBranch, ControlGuidance, ControlMode, LogitsRegularizerConfig};
 use maskcontrol_rvq::DifferentiableExpectation;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
@@ -158,6 +158,11 @@ impl RegularizerTask {
         let base_config: MaskTransformerConfig = folder.config::<MaskTransformer>()?;
         let mut model_config: LogitsRegularizerConfig = config::model_from_section(&config.model, &REGULARIZER_PRESETS())?;
         model_config.base = base_config.clone();
+        // The control loss under guidance decodes `c_r + (s - 1) (c - u)` = `u + s (c - u) + (c_r - c)`:
+        // the logits guidance `once` samples from, which the folder then names for generation.
+        if config.loss.guidance > 1.0 {
+            model_config.guidance.get_or_insert(ControlGuidance::Once);
+        }
         if model_config.joints.is_empty() || model_config.joints.iter().any(|j| *j >= 22) {
             return Err(TrainError::Config(format!("[model] joints {:?}: give HumanML3D joint indices 0..=21", model_config.joints)));
         }
