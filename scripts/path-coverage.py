@@ -10,12 +10,7 @@ turn at least as far as the request while covering at least its distance: how ma
 branch could have learned such a path from.
 
 Usage: python3 scripts/path-coverage.py --data data/bandai-namco-hml --split train \
-           --request examples/control/walk-circle.json [--bend COPIES MAX_CURVATURE]
-
-`--bend` adds what the regularizer's `[bend]` training adds: COPIES copies of every window on a
-path bent by a curvature drawn uniformly from -MAX..MAX rad/m (maskcontrol_motion::bend_path
-turns the heading by the curvature times the path walked, so a window's net turn becomes
-|turn + curvature * length|).
+           --request examples/control/walk-circle.json
 
 Needs numpy. Feature 0 is the root's angular velocity about Y, the half angle per frame
 (HumanML3D's root quaternion is (cos a, 0, sin a, 0)), so the heading turns by twice its sum;
@@ -40,12 +35,12 @@ def request_path(path):
 
 
 def windows(features, length, stride=20):
-    """(signed net turn, path length) of each window of `length` frames."""
+    """(net turn, path length) of each window of `length` frames."""
     turn = 2 * features[:, 0]
     speed = np.linalg.norm(features[:, 1:3], axis=1)
     n = len(features)
     starts = range(0, max(n - length, 0) + 1, stride)
-    return [(turn[s:s + length].sum(), speed[s:s + length].sum()) for s in starts]
+    return [(abs(turn[s:s + length].sum()), speed[s:s + length].sum()) for s in starts]
 
 
 def main():
@@ -53,7 +48,6 @@ def main():
     ap.add_argument("--data", required=True)
     ap.add_argument("--split", default="train")
     ap.add_argument("--request", required=True)
-    ap.add_argument("--bend", nargs=2, type=float, metavar=("COPIES", "MAX_CURVATURE"))
     a = ap.parse_args()
     want_turn, want_len, length = request_path(a.request)
     ids = open(os.path.join(a.data, f"{a.split}.txt")).read().split()
@@ -63,12 +57,6 @@ def main():
         if os.path.exists(f):
             rows += windows(np.load(f), length)
     turn, dist = np.array(rows).T
-    if a.bend:
-        copies, curvature = int(a.bend[0]), a.bend[1]
-        k = np.random.default_rng(3407).uniform(-curvature, curvature, (copies, len(turn)))
-        turn, dist = np.concatenate([turn] + list(turn + k * dist)), np.tile(dist, copies + 1)
-        print(f"with {copies} bent copies of each window, curvature up to {curvature} rad/m")
-    turn = np.abs(turn)
     print(f"request {a.request}: net turn {math.degrees(want_turn):.0f} deg, pelvis path {want_len:.2f} m over {length} frames")
     print(f"{a.split}: {len(ids)} clips, {len(rows)} windows of {length} frames (stride 20)")
     for name, v, unit in [("net turn", np.degrees(turn), "deg"), ("path length", dist, "m")]:

@@ -210,7 +210,7 @@ fn the_regularizer_trains_on_a_frozen_base() {
         std::fs::write(
             &path,
             format!(
-                "[model]\npreset = \"tiny\"\n[data]\ndataset = \"{}\"\nvq = \"{}\"\ntext_encoder = \"{}\"\nbatch_size = 8\nmin_frames = 16\n[control]\nmode = \"cross\"\n[loss]\nxent = 0.1\nctrl = 0.9\nguidance = 4.0\n[bend]\ncopies = 1\nmax_curvature = 1.0\n[optim]\nlr = 3e-3\nwarmup_iters = 5\n[run]\niterations = 20\nseed = 5\nout = \"{}\"\nlog_every = 1\nvalidate_every = 20\ncheckpoint_every = 1000\n",
+                "[model]\npreset = \"tiny\"\n[data]\ndataset = \"{}\"\nvq = \"{}\"\ntext_encoder = \"{}\"\nbatch_size = 8\nmin_frames = 16\n[control]\nmode = \"cross\"\n[loss]\nxent = 0.1\nctrl = 0.9\nguidance = 4.0\n[optim]\nlr = 3e-3\nwarmup_iters = 5\n[run]\niterations = 20\nseed = 5\nout = \"{}\"\nlog_every = 1\nvalidate_every = 20\ncheckpoint_every = 1000\n",
                 dataset.display(),
                 from.display(),
                 text_encoder().display(),

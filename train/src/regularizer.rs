@@ -82,18 +82,6 @@ pub struct ControlSection {
     pub full_mask: f64,
 }
 
-/// Bent copies of the training clips (issue 37: the train split's 196-frame windows turn 109
-/// degrees at the 99th percentile and the README's circle 309; see [`maskcontrol_motion::bend_path`]).
-#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct BendSection {
-    /// Copies of each training sample, each on its own bent path (0: none).
-    pub copies: usize,
-    /// The curvatures are drawn uniformly from `-max_curvature..=max_curvature` rad per metre
-    /// walked (1: an arc of 1 m radius).
-    pub max_curvature: f64,
-}
-
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RegularizerTrainConfig {
@@ -105,8 +93,6 @@ pub struct RegularizerTrainConfig {
     pub data: CaptionedData,
     pub control: ControlSection,
     pub loss: RegularizerLoss,
-    #[serde(default)]
-    pub bend: BendSection,
     pub optim: OptimSection,
     pub run: RunSection,
 }
@@ -118,12 +104,6 @@ impl RegularizerTrainConfig {
             return Err(TrainError::Config(format!("{origin}: batch_size and iterations must be positive")));
         }
         c.data.check(true, origin)?;
-        if !(c.bend.max_curvature >= 0.0 && c.bend.max_curvature.is_finite()) {
-            return Err(TrainError::Config(format!(
-                "{origin}: [bend] max_curvature is {}; give a finite curvature of at least 0 (rad/m)",
-                c.bend.max_curvature
-            )));
-        }
         if !(c.loss.guidance >= 1.0 && c.loss.guidance.is_finite()) {
             return Err(TrainError::Config(format!("{origin}: [loss] guidance is {}; give a scale of at least 1", c.loss.guidance)));
         }
@@ -174,21 +154,9 @@ impl RegularizerTask {
             finetune: None,
             run: config.run.clone(),
         };
-        let mut shared = Shared::load(&t2m, ControlBranch::NAME, base_config.num_codes, base_config.text_dim, true, device)?;
-        let vq = folder.load_vq(device)?;
-        if config.bend.copies > 0 {
-            let inner = device.clone().inner();
-            shared.train.add_bent_copies(
-                &vq,
-                &shared.normalizer,
-                config.bend.copies,
-                config.bend.max_curvature,
-                config.run.seed,
-                &inner,
-            )?;
-        }
+        let shared = Shared::load(&t2m, ControlBranch::NAME, base_config.num_codes, base_config.text_dim, true, device)?;
         let base = folder.load::<MaskTransformer>(device)?.freeze();
-        let des = DifferentiableExpectation::new(vq, &shared.normalizer, device);
+        let des = DifferentiableExpectation::new(folder.load_vq(device)?, &shared.normalizer, device);
         let base_sha256 = folder.entry(MaskTransformer::NAME)?.sha256.clone().map_or_else(
             || maskcontrol_pipeline::weights::sha256_file(&folder.root.join(&folder.entry(MaskTransformer::NAME)?.weights)),
             Ok,
@@ -378,14 +346,12 @@ mod tests {
             ("regularizer.toml", include_str!("../../configs/cpu/regularizer.toml")),
             ("regularizer-straight-through.toml", include_str!("../../configs/cpu/regularizer-straight-through.toml")),
             ("regularizer-guided.toml", include_str!("../../configs/cpu/regularizer-guided.toml")),
-            ("regularizer-guided-bent.toml", include_str!("../../configs/cpu/regularizer-bent.toml")),
             ("paper/regularizer.toml", include_str!("../../configs/paper/regularizer.toml")),
         ] {
             let c = RegularizerTrainConfig::parse(text, name).unwrap_or_else(|e| panic!("{name}: {e}"));
             let straight = name.contains("straight") || name.contains("guided");
             assert_eq!(c.loss.decode == ControlDecode::StraightThrough, straight, "{name}");
             assert_eq!(c.loss.guidance, if name.contains("guided") { 4.0 } else { 1.0 }, "{name}");
-            assert_eq!(c.bend.copies, if name.contains("bent") { 2 } else { 0 }, "{name}");
         }
     }
 
@@ -404,19 +370,6 @@ mod tests {
     #[test]
     fn a_guidance_below_one_is_refused() {
         assert_eq!(check_refusals("temperature = 1.0", "guidance", &["0.5", "nan", "inf"], "4.0").loss.guidance, 4.0);
-    }
-
-    #[test]
-    fn a_bend_without_a_finite_curvature_is_refused() {
-        let text = include_str!("../../configs/cpu/regularizer-straight-through.toml");
-        let with = |value: &str| text.replacen("[optim]", &format!("[bend]\ncopies = 2\nmax_curvature = {value}\n\n[optim]"), 1);
-        for bad in ["-1.0", "nan", "inf"] {
-            let e = RegularizerTrainConfig::parse(&with(bad), "bad.toml").expect_err(bad).to_string();
-            assert!(e.contains("bad.toml") && e.contains("max_curvature"), "{bad}: {e}");
-        }
-        let good = RegularizerTrainConfig::parse(&with("1.2"), "good.toml").unwrap();
-        assert_eq!(good.bend, BendSection { copies: 2, max_curvature: 1.2 });
-        assert_eq!(RegularizerTrainConfig::parse(text, "plain.toml").unwrap().bend.copies, 0);
     }
 
     #[test]

@@ -14,7 +14,7 @@ use std::path::Path;
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use maskcontrol_data::humanml3d::{Dataset, Split, FPS};
-use maskcontrol_motion::{bend_path, Features, Normalizer, FEATURE_DIM};
+use maskcontrol_motion::{Features, Normalizer, FEATURE_DIM};
 use maskcontrol_rvq::RvqVae;
 use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
@@ -95,9 +95,13 @@ impl TextMotion {
                 if !lengths.keeps_clip(frames.len()) || usable == 0 || caps.is_empty() {
                     return Ok(());
                 }
+                let f = normalizer.normalize(&Features { frames: frames[..usable].to_vec() });
+                let x = Tensor::<3>::from_data(TensorData::new(f.to_flat(), [1, usable, FEATURE_DIM]), device);
+                let ids = ints(vq.encode(x))?;
+                let layers = vq.num_quantizers();
                 samples.push(Sample {
                     id: name,
-                    tokens: tokens_of(&vq, normalizer, &frames[..usable], device)?,
+                    tokens: ids.chunks(layers).map(<[i64]>::to_vec).collect(),
                     captions: caps,
                     frames: usable,
                     features: keep_features.then(|| frames[..usable].iter().flatten().map(|v| *v as f32).collect()),
@@ -129,40 +133,6 @@ impl TextMotion {
         clips.shuffle(&mut ChaCha8Rng::seed_from_u64(SHARE_SEED));
         let kept: BTreeSet<String> = clips.iter().take((share * clips.len() as f64).ceil() as usize).cloned().collect();
         self.samples.retain(|s| kept.contains(&original(&clip(&s.id))));
-    }
-
-    /// Add `copies` of every sample that keeps its features on paths bent by a curvature drawn
-    /// uniformly from `-max_curvature..=max_curvature` rad/m ([`bend_path`]), re-tokenized,
-    /// with the original's captions (issue 37: no training window turns as far as a 1 m circle).
-    pub fn add_bent_copies(
-        &mut self,
-        vq: &RvqVae,
-        normalizer: &Normalizer,
-        copies: usize,
-        max_curvature: f64,
-        seed: u64,
-        device: &Device,
-    ) -> Result<()> {
-        let vq = vq.valid();
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut bent = Vec::new();
-        for s in self.samples.iter().filter(|s| s.features.is_some()) {
-            let raw =
-                Features::from_flat(s.features.as_deref().unwrap_or_default()).map_err(|e| TrainError::Config(format!("{}: {e}", s.id)))?;
-            for k in 0..copies {
-                let curvature = max_curvature * (2.0 * rng.random::<f64>() - 1.0);
-                let features = bend_path(&raw, curvature);
-                bent.push(Sample {
-                    id: format!("{}~bent{k}", s.id),
-                    tokens: tokens_of(&vq, normalizer, &features.frames, device)?,
-                    captions: s.captions.clone(),
-                    frames: s.frames,
-                    features: Some(features.to_flat()),
-                });
-            }
-        }
-        self.samples.extend(bent);
-        Ok(())
     }
 
     /// A random training batch: random samples, random captions, MoMask's random crops.
@@ -223,14 +193,6 @@ impl Batch {
     pub fn text_tensor(&self, dim: usize, device: &Device) -> Tensor<2> {
         Tensor::from_data(TensorData::new(self.text.clone(), [self.size(), dim]), device)
     }
-}
-
-/// The tokenizer's `[tokens][layers]` code ids of raw feature frames.
-fn tokens_of(vq: &RvqVae, normalizer: &Normalizer, frames: &[[f64; FEATURE_DIM]], device: &Device) -> Result<Vec<Vec<i64>>> {
-    let f = normalizer.normalize(&Features { frames: frames.to_vec() });
-    let x = Tensor::<3>::from_data(TensorData::new(f.to_flat(), [1, frames.len(), FEATURE_DIM]), device);
-    let ids = ints(vq.encode(x))?;
-    Ok(ids.chunks(vq.num_quantizers()).map(<[i64]>::to_vec).collect())
 }
 
 /// The error of a split without a usable captioned motion.
@@ -304,39 +266,6 @@ mod tests {
             dim: 0,
             layers: 1,
             frames_per_token: 4,
-        }
-    }
-
-    #[test]
-    fn bent_copies_are_retokenized_walks_on_turned_paths_with_the_originals_captions() {
-        use burn::tensor::Distribution;
-        let device = Device::flex();
-        let x = Tensor::<3>::random([1, 32, FEATURE_DIM], Distribution::Normal(0.0, 1.0), &device);
-        let vq = maskcontrol_rvq::RvqVaeConfig::tiny().init(&device).initialize_codebooks(x);
-        let normalizer = Normalizer::new(vec![0.0; FEATURE_DIM], vec![1.0; FEATURE_DIM]).unwrap();
-        // A straight walk, 5 cm per frame, and a clip without features (never bent).
-        let mut frame = [0.0; FEATURE_DIM];
-        frame[2] = 0.05;
-        let walk: Vec<f32> = Features { frames: vec![frame; 32] }.to_flat();
-        let mut data = samples(&["walk".into(), "plain".into()]);
-        data.samples[0] = Sample {
-            id: "walk".into(),
-            tokens: tokens_of(&vq, &normalizer, &vec![frame; 32], &device).unwrap(),
-            captions: vec![0],
-            frames: 32,
-            features: Some(walk),
-        };
-        data.add_bent_copies(&vq, &normalizer, 2, 1.0, 7, &device).unwrap();
-        assert_eq!(kept(&data), ["walk", "plain", "walk~bent0", "walk~bent1"].map(String::from).into());
-        for bent in &data.samples[2..] {
-            let f = Features::from_flat(bent.features.as_ref().unwrap()).unwrap();
-            // Turned by at most 1 rad/m over the 1.55 m walked, and not at all in the root's frame.
-            let turn: f64 = 2.0 * f.frames.iter().map(|x| x[0]).sum::<f64>();
-            assert!(turn != 0.0 && turn.abs() <= 1.0 * 0.05 * 32.0 + 1e-9, "{turn}");
-            let walked = Features::from_flat(data.samples[0].features.as_ref().unwrap()).unwrap();
-            assert!(f.frames.iter().zip(&walked.frames).all(|(x, y)| x[1..193] == y[1..193]));
-            assert_eq!((bent.tokens.len(), bent.frames, &bent.captions), (8, 32, &vec![0]));
-            assert_eq!(bent.tokens, tokens_of(&vq, &normalizer, &f.frames, &device).unwrap());
         }
     }
 

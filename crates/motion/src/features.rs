@@ -14,7 +14,7 @@
 
 use std::ops::Range;
 
-use crate::quat::{qinv, qrot, sub, y_rotation_half_angle, Vec3};
+use crate::quat::{qinv, qrot, y_rotation_half_angle, Vec3};
 use crate::skeleton::NUM_JOINTS;
 use crate::MotionError;
 
@@ -158,32 +158,6 @@ pub fn recover_from_ric(features: &Features) -> Joints {
     Joints { frames }
 }
 
-/// The same motion on a path bent by `curvature` radians per metre the root walks (issue 37:
-/// the data holds few turns as far as a circle's): each frame's root turn gains `curvature`
-/// times the root's horizontal step, so a walk bends into an arc of radius `1 / curvature` and a
-/// motion in place does not spin. The pose in the root's frame (ric positions, rotations, foot
-/// contacts) stays; the local velocities are recomputed on the bent path. A stance foot off
-/// the root's axis slides by its distance times the added turn (about 1 cm per frame at 1 rad/m
-/// and a brisk walk), which a real turn would avoid.
-pub fn bend_path(features: &Features, curvature: f64) -> Features {
-    let mut out = features.clone();
-    for f in &mut out.frames {
-        // Feature 0 is half the frame's turn (the y part of a half-angle quaternion).
-        f[ROOT_ROT_VEL.start] += 0.5 * curvature * f[ROOT_LIN_VEL.start].hypot(f[ROOT_LIN_VEL.start + 1]);
-    }
-    let (rotations, _) = recover_root(&out);
-    let joints = recover_from_ric(&out);
-    // As the features define them: the step to the next frame in this frame's facing; the last
-    // frame has no next one and keeps its own.
-    for t in 0..out.len().saturating_sub(1) {
-        for j in 0..NUM_JOINTS {
-            let v = qrot(rotations[t], sub(joints.frames[t + 1][j], joints.frames[t][j]));
-            out.frames[t][LOCAL_VELOCITIES.start + 3 * j..][..3].copy_from_slice(&v);
-        }
-    }
-    out
-}
-
 /// Z-normalisation statistics (`Mean.npy` / `Std.npy`, or MaskControl's `moment.npy`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Normalizer {
@@ -321,25 +295,6 @@ mod tests {
         assert_eq!(RIC.len(), 21 * 3);
         assert_eq!(ROTATIONS.len(), 21 * 6);
         assert_eq!(LOCAL_VELOCITIES.len(), 22 * 3);
-    }
-
-    #[test]
-    fn a_bent_straight_walk_closes_a_circle_of_radius_one_over_the_curvature() {
-        // 120 steps of 2 pi / 120 m at 1 rad/m: a regular 120-gon, closed after one turn.
-        let step = std::f64::consts::TAU / 120.0;
-        let mut f = [0.0; FEATURE_DIM];
-        f[2] = step;
-        f[3] = 0.9;
-        let bent = bend_path(&Features { frames: vec![f; 121] }, 1.0);
-        let roots: Vec<Vec3> = recover_from_ric(&bent).frames.iter().map(|p| p[0]).collect();
-        let closure = sub(roots[120], roots[0]);
-        assert!(closure[0].hypot(closure[2]) < 1e-9, "not closed: {closure:?}");
-        let far = sub(roots[60], roots[0]);
-        // Half way round the 120-gon: the diameter, 2 / sin(pi / 120) * step / 2 ~ 2 m.
-        assert!((far[0].hypot(far[2]) - step / (std::f64::consts::PI / 120.0).sin()).abs() < 1e-9);
-        // A motion in place (no root step) is not turned.
-        let still = bend_path(&Features { frames: vec![[0.0; FEATURE_DIM]; 5] }, 1.0);
-        assert!(still.frames.iter().all(|f| f[0] == 0.0));
     }
 
     #[test]

@@ -118,24 +118,3 @@ fn joints_features_joints_round_trip() {
         assert!(max_joint_error(&back, &original) <= 1e-4);
     }
 }
-
-#[test]
-fn bending_a_real_clip_keeps_its_pose_and_its_velocities_consistent() {
-    use maskcontrol_motion::bend_path;
-    let original = fixture_features();
-    // Unbent, the recomputed local velocities are the data's own (HumanML3D computes them the
-    // same way from the same root rotations).
-    let same = bend_path(&original, 0.0);
-    let worst = (0..original.len() - 1)
-        .flat_map(|t| (193..259).map(move |i| (t, i)))
-        .map(|(t, i)| (same.frames[t][i] - original.frames[t][i]).abs())
-        .fold(0.0, f64::max);
-    assert!(worst < 1e-4, "local velocities of the unbent clip differ by {worst}");
-    // Bent, the root turns by the curvature times the path walked; the pose relative to the root
-    // is untouched.
-    let bent = bend_path(&original, 0.8);
-    let walked: f64 = original.frames.iter().map(|f| f[1].hypot(f[2])).sum();
-    let turn = |f: &Features| 2.0 * f.frames.iter().map(|x| x[0]).sum::<f64>();
-    assert!((turn(&bent) - turn(&original) - 0.8 * walked).abs() < 1e-9);
-    assert!(bent.frames.iter().zip(&original.frames).all(|(a, b)| a[4..193] == b[4..193] && a[259..] == b[259..]));
-}
