@@ -140,6 +140,9 @@ pub enum Eval {
         /// The final pass's text (as `generate --final-text`).
         #[arg(long, value_enum, default_value_t = crate::commands::generate::FinalTextArg::Joined)]
         final_text: crate::commands::generate::FinalTextArg,
+        /// Align each prompt's clock to its neighbours' before stitching (as `generate --align`).
+        #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+        align: bool,
         /// Seed of the first timeline's motions.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -247,12 +250,14 @@ pub fn run(cmd: Eval, backend: Option<Backend>) -> Result<()> {
             pad_frames,
             pins,
             final_text,
+            align,
             seed,
             markdown,
             sampler,
             optimization,
         } => {
-            let settings = maskcontrol_harness::timeline::Settings { pad_frames, pins: pins.into(), final_text: final_text.into(), seed };
+            let settings =
+                maskcontrol_harness::timeline::Settings { pad_frames, pins: pins.into(), final_text: final_text.into(), align, seed };
             let t = TimelineEval { benchmark, write_benchmark, timelines, split, limit, settings, markdown };
             timeline(io, t, sampler.config()?, optimization.config()?, backend)
         }

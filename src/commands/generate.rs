@@ -57,6 +57,10 @@ pub struct GenerateArgs {
     /// steer).
     #[arg(long, value_enum, default_value_t = FinalTextArg::Joined, requires = "timeline")]
     pub(crate) final_text: FinalTextArg,
+    /// With --timeline: shift each prompt's motion by up to the pad to line it up with its
+    /// neighbours before stitching (true), or stitch them as generated (false).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set, requires = "timeline")]
+    pub(crate) align: bool,
     /// A file of `caption#length` lines (a batch of prompts).
     #[arg(long, conflicts_with = "control")]
     pub(crate) prompts: Option<PathBuf>,

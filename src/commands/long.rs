@@ -61,6 +61,7 @@ pub fn run(a: &GenerateArgs, control: Option<ControlInput>, length: usize, backe
                     mode: a.pad.into(),
                     pins: a.pins.into(),
                     final_text: a.final_text.into(),
+                    align: a.align,
                 })
                 .collect();
             let bar = super::progress_bar(windows * per_window * 2, "optimisation iterations");

@@ -448,6 +448,89 @@ fn part_names() -> String {
     BODY_PARTS.iter().map(|p| p.name()).collect::<Vec<_>>().join(", ")
 }
 
+/// The joint each part hangs off in the stitching (none for the legs, which carry the root).
+const ORDER: [(BodyPart, Option<usize>); 5] = [
+    (BodyPart::Legs, None),
+    (BodyPart::Spine, Some(0)),
+    (BodyPart::Head, Some(9)),
+    (BodyPart::LeftArm, Some(9)),
+    (BodyPart::RightArm, Some(9)),
+];
+
+/// Joint `j`'s root-relative position in a feature row (`ric`; the root at its height).
+fn ric(row: &[f64; FEATURE_DIM], j: usize) -> [f64; 3] {
+    match j {
+        0 => [0.0, row[3], 0.0],
+        _ => std::array::from_fn(|i| row[RIC.start + 3 * (j - 1) + i]),
+    }
+}
+
+/// Track `track`'s own feature row at timeline frame `t`, its clock shifted by `shifts[track]`
+/// frames (held at its first or last frame beyond what step 1 generated).
+fn own_frame<'a>(prompts: &'a [Features], spans: &[Range<usize>], shifts: &[isize], track: usize, t: usize) -> &'a [f64; FEATURE_DIM] {
+    let f = &prompts[track].frames;
+    let at = t as isize + shifts[track] - spans[track].start as isize;
+    &f[at.clamp(0, f.len() as isize - 1) as usize]
+}
+
+/// Step 2's time alignment (as motion blending registers two clips before a cross-fade, Kovar
+/// and Gleicher, SCA 2003): for each track the shift of its own motion's clock, within `pad`
+/// frames either way, that brings its parts closest to the neighbours it takes them over from
+/// or hands them back to, across each pad. Why: two walks cross-faded out of phase shuffle
+/// their feet, and the fade adds a step of 1 / (2 pad) of the two poses' difference to every
+/// frame of the pad. Each prompt spans `pad` more frames on either side than its track (step
+/// 1), so a shift still shows its own motion. The tracks are aligned in the order they start,
+/// each to those before it; the first keeps its clock, and a tie keeps the smaller shift.
+pub fn align(timeline: &Timeline, prompts: &[Features], spans: &[Range<usize>], pad: usize) -> Vec<isize> {
+    let n = timeline.tracks.len();
+    let mut shifts = vec![0isize; n];
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by_key(|&i| (timeline.tracks[i].start, i));
+    let assign = timeline.assign();
+    // Every change of owner on a part: (part, from, to, frame).
+    let changes: Vec<(BodyPart, usize, usize, usize)> =
+        assign.iter().flat_map(|(part, list)| list.windows(2).map(|w| (*part, w[0].track, w[1].track, w[1].frames.start))).collect();
+    let mut done = vec![false; n];
+    for &i in &order {
+        let cost = |shift: isize| -> f64 {
+            let mut trial = shifts.clone();
+            trial[i] = shift;
+            let mut sum = 0.0;
+            for &(part, from, to, change) in &changes {
+                let other = match (from == i, to == i) {
+                    (true, false) => to,
+                    (false, true) => from,
+                    _ => continue,
+                };
+                if !done[other] {
+                    continue;
+                }
+                let attach = ORDER.iter().find(|(p, _)| *p == part).and_then(|(_, a)| *a);
+                for t in change.saturating_sub(pad)..(change + pad).min(timeline.length) {
+                    let (a, b) = (own_frame(prompts, spans, &trial, i, t), own_frame(prompts, spans, &trial, other, t));
+                    let (oa, ob) = attach.map_or(([0.0; 3], [0.0; 3]), |j| (ric(a, j), ric(b, j)));
+                    for &j in part.joints() {
+                        let (pa, pb) = (ric(a, j), ric(b, j));
+                        sum += (0..3).map(|k| ((pa[k] - oa[k]) - (pb[k] - ob[k])).powi(2)).sum::<f64>().sqrt();
+                    }
+                }
+            }
+            sum
+        };
+        let p = pad as isize;
+        let mut best = (cost(0), 0isize);
+        for shift in (1..=p).flat_map(|s| [-s, s]) {
+            let c = cost(shift);
+            if c < best.0 - 1e-12 {
+                best = (c, shift);
+            }
+        }
+        shifts[i] = best.1;
+        done[i] = true;
+    }
+    shifts
+}
+
 /// Step 2: the motion the assignments stitch together from each prompt's own motion
 /// (`prompts[i]` generated over `spans[i]`, HumanML3D features in its own frame). As STMC
 /// combines features, each frame takes the root channels (trajectory and facing) and the legs'
@@ -455,29 +538,12 @@ fn part_names() -> String {
 /// off the stitched body where it attaches (the spine off the pelvis, the arms and the head
 /// off the upper spine) with its own track's offsets from that joint, so that every part keeps
 /// its own track's bones. The frames where a part changes prompt jump; step 3 leaves them to
-/// the generation.
-pub fn compose(timeline: &Timeline, prompts: &[Features], spans: &[Range<usize>], pad: usize, mode: Pad) -> Joints {
+/// the generation. `shifts` moves each track's clock ([`align`]; zeros for the raw stitching).
+pub fn compose(timeline: &Timeline, prompts: &[Features], spans: &[Range<usize>], shifts: &[isize], pad: usize, mode: Pad) -> Joints {
     let assign = timeline.assign();
-    // The joint each part hangs off (none for the legs, which carry the root).
-    const ORDER: [(BodyPart, Option<usize>); 5] = [
-        (BodyPart::Legs, None),
-        (BodyPart::Spine, Some(0)),
-        (BodyPart::Head, Some(9)),
-        (BodyPart::LeftArm, Some(9)),
-        (BodyPart::RightArm, Some(9)),
-    ];
-    let ric = |row: &[f64; FEATURE_DIM], j: usize| -> [f64; 3] {
-        match j {
-            0 => [0.0, row[3], 0.0],
-            _ => std::array::from_fn(|i| row[RIC.start + 3 * (j - 1) + i]),
-        }
-    };
     let mut features = Features { frames: Vec::with_capacity(timeline.length) };
     for t in 0..timeline.length {
-        let source = |track: usize| {
-            let f = &prompts[track].frames;
-            f[(t.saturating_sub(spans[track].start)).min(f.len() - 1)]
-        };
+        let source = |track: usize| *own_frame(prompts, spans, shifts, track, t);
         // The legs' rows (root channels and all) mixed as their sources say.
         let mut row = [0.0; FEATURE_DIM];
         for (track, w) in timeline.sources(&assign, BodyPart::Legs, t, pad, mode) {
@@ -528,6 +594,8 @@ pub struct TimelineRequest {
     pub pins: Pins,
     /// The final pass's text.
     pub final_text: FinalText,
+    /// Whether step 2 aligns each prompt's clock to its neighbours' before stitching ([`align`]).
+    pub align: bool,
 }
 
 /// What a timeline gave: the motion (step 3), the stitched motion of step 2 it was steered
@@ -540,6 +608,8 @@ pub struct TimelineMotion {
     pub targets: Joints,
     pub prompts: Vec<Features>,
     pub spans: Vec<Range<usize>>,
+    /// Each prompt's clock shift in the stitching ([`align`]; zeros without it).
+    pub shifts: Vec<isize>,
 }
 
 /// The timeline's targets with a control file's on top: the file's joints replace the
@@ -618,7 +688,11 @@ impl crate::Generator {
         let mut stitched = Vec::with_capacity(requests.len());
         for (k, r) in requests.iter().enumerate() {
             let own: Vec<Features> = (0..r.timeline.tracks.len()).map(|i| prompts[&(k, i)].clone()).collect();
-            let composite = compose(&r.timeline, &own, &spans[k], r.pad, r.mode);
+            let shifts = match r.align {
+                true => align(&r.timeline, &own, &spans[k], r.pad),
+                false => vec![0; own.len()],
+            };
+            let composite = compose(&r.timeline, &own, &spans[k], &shifts, r.pad, r.mode);
             let steered = rigid(&composite);
             let control = r.timeline.targets(&steered, r.pad, r.mode, r.pins);
             let control = match &r.control {
@@ -630,7 +704,7 @@ impl crate::Generator {
                 FinalText::Joined => vec![Segment { text: r.timeline.joined_text(), start: 0, end: r.timeline.length }],
             };
             finals.push(LongRequest { frames: r.timeline.length, segments, control, seed: r.seed });
-            stitched.push((composite, steered));
+            stitched.push((composite, steered, shifts));
         }
         let motions = self.generate_long(&finals, config, regularize, optimization, &mut *progress)?;
         Ok(motions
@@ -638,10 +712,11 @@ impl crate::Generator {
             .zip(stitched)
             .zip(spans)
             .enumerate()
-            .map(|(k, ((motion, (stitched, targets)), spans))| TimelineMotion {
+            .map(|(k, ((motion, (stitched, targets, shifts)), spans))| TimelineMotion {
                 motion,
                 stitched,
                 targets,
+                shifts,
                 prompts: (0..requests[k].timeline.tracks.len()).map(|i| prompts[&(k, i)].clone()).collect(),
                 spans,
             })
@@ -793,7 +868,7 @@ mod tests {
         let spans = t.prompt_spans(10);
         assert_eq!(spans, vec![0..400, 70..210]);
         let prompts = vec![tagged(0, 400), tagged(1, 140)];
-        let joints = compose(&t, &prompts, &spans, 5, Pad::None);
+        let joints = compose(&t, &prompts, &spans, &[0, 0], 5, Pad::None);
         assert_eq!(joints.len(), 400);
         let x = |frame: usize, joint: usize| joints.frames[frame][joint][0];
         assert_eq!(x(100, 21), 9.0 + 2.0 * (21.0 - 9.0), "the right wrist: the walk's spine3 plus the wave's offset from it");
@@ -803,16 +878,48 @@ mod tests {
     }
 
     #[test]
+    fn alignment_puts_a_walk_in_step_with_the_one_before_it() {
+        let t = parse(
+            r#"{"version": 1, "length": 200, "tracks": [
+            {"text": "a person walks", "body_parts": ["legs"], "start": 0, "end": 100},
+            {"text": "a person runs", "body_parts": ["legs"], "start": 100, "end": 200}]}"#,
+        )
+        .unwrap();
+        let spans = t.prompt_spans(10);
+        assert_eq!(spans, vec![0..110, 90..200]);
+        // A left knee swinging with a 20-frame period, the second prompt's 3 frames ahead of
+        // the first's at its own frame 0 (timeline frame 90): in step at a shift of 7 frames.
+        let swing = |phase: f64, frames: usize| {
+            let mut f = Features { frames: vec![[0.0; maskcontrol_motion::FEATURE_DIM]; frames] };
+            for (i, row) in f.frames.iter_mut().enumerate() {
+                row[RIC.start + 3 * (4 - 1) + 2] = (std::f64::consts::TAU * (i as f64 + phase) / 20.0).sin();
+            }
+            f
+        };
+        let prompts = vec![swing(0.0, 110), swing(3.0, 110)];
+        assert_eq!(align(&t, &prompts, &spans, 10), vec![0, 7]);
+        let knee = |shifts: &[isize], frame: usize| compose(&t, &prompts, &spans, shifts, 10, Pad::Merge).frames[frame][4];
+        let (raw, aligned) = ((90..110).map(|f| knee(&[0, 0], f)), (90..110).map(|f| knee(&[0, 7], f)));
+        let swing_of = |p: [f64; 3]| p[2];
+        let worst = |v: Vec<f64>| {
+            v.iter().zip((90..110).map(|f| (std::f64::consts::TAU * f as f64 / 20.0).sin())).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)
+        };
+        assert!(worst(aligned.map(swing_of).collect()) < 1e-9, "in step, the fade leaves the swing as it is");
+        assert!(worst(raw.map(swing_of).collect()) > 0.1, "out of step, the fade shrinks it");
+        assert_eq!(align(&t, &[swing(0.0, 110), swing(10.0, 110)], &spans, 10)[1], 0, "already in step: no shift");
+    }
+
+    #[test]
     fn pads_leave_out_or_cross_fade_the_frames_around_a_change() {
         let t = parse(WALK_AND_WAVE).unwrap();
         let prompts = vec![tagged(0, 400), tagged(1, 140)];
         let spans = t.prompt_spans(5);
-        let none = t.targets(&compose(&t, &prompts, &spans, 5, Pad::None), 5, Pad::None, Pins::Key);
+        let none = t.targets(&compose(&t, &prompts, &spans, &[0, 0], 5, Pad::None), 5, Pad::None, Pins::Key);
         let on = |c: &ControlInput, frame: usize, joint: usize| c.targets.iter().any(|x| x.frame == frame && x.joint == joint);
         assert!(on(&none, 74, 21) && !on(&none, 75, 21) && !on(&none, 84, 21) && on(&none, 85, 21));
         assert!(on(&none, 80, 20), "the left arm does not change there");
         assert!(!on(&none, 80, 12), "the neck is not a controlled joint");
-        let merged = compose(&t, &prompts, &spans, 5, Pad::Merge);
+        let merged = compose(&t, &prompts, &spans, &[0, 0], 5, Pad::Merge);
         let merge = t.targets(&merged, 5, Pad::Merge, Pins::Key);
         assert_eq!(merge.targets.len(), none.targets.len() + 2 * 10 * 2, "two changes, ten pad frames, two joints");
         // The right wrist's offset goes from the walk's 21 - 9 to the wave's 2 * (21 - 9) across the pad.

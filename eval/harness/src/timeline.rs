@@ -24,7 +24,7 @@ use maskcontrol_metrics::text_motion::{fid, matching_distances, r_precision_of_r
 use maskcontrol_mmm::generate::GenerationConfig;
 use maskcontrol_motion::{features_in_place, recover_from_ric, Features, Joints, Pose, NUM_JOINTS};
 use maskcontrol_pipeline::long::{LongRequest, Placement, Segment};
-use maskcontrol_pipeline::timeline::{BodyPart, FinalText, Pad, Pins, Timeline, TimelineRequest, Track};
+use maskcontrol_pipeline::timeline::{compose, BodyPart, FinalText, Pad, Pins, Timeline, TimelineRequest, Track};
 use maskcontrol_pipeline::{Generator, PipelineError, Result};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -238,6 +238,8 @@ pub struct Report {
     pub pins: &'static str,
     /// The final pass's text ("blank" or "joined").
     pub final_text: &'static str,
+    /// Whether step 2 aligned the prompts' clocks.
+    pub align: bool,
     pub preset: &'static str,
     pub seed: u64,
     pub rows: Vec<Row>,
@@ -369,6 +371,8 @@ pub struct Settings {
     pub pad_frames: usize,
     pub pins: Pins,
     pub final_text: FinalText,
+    /// Whether step 2 aligns the prompts' clocks ([`maskcontrol_pipeline::timeline::align`]).
+    pub align: bool,
     pub seed: u64,
 }
 
@@ -386,7 +390,7 @@ pub fn run(
     optimization: &OptimizationConfig,
     progress: maskcontrol_control::Progress<'_>,
 ) -> Result<Report> {
-    let Settings { pad_frames, pins, final_text, seed } = settings;
+    let Settings { pad_frames, pins, final_text, align, seed } = settings;
     let bench = &benchmark.timelines;
     let crop_texts: Vec<&str> = bench.iter().flat_map(|t| t.tracks.iter().map(|x| x.text.as_str())).collect();
     let texts = evaluator.texts(generator.embed(&crop_texts)?);
@@ -429,6 +433,7 @@ pub fn run(
                 mode,
                 pins,
                 final_text,
+                align,
             })
             .collect();
         let clock = std::time::Instant::now();
@@ -451,7 +456,12 @@ pub fn run(
                         joints
                     }));
                 }
-                naive = out.into_iter().map(|m| m.stitched).collect();
+                // The baseline stitches the prompts as generated: no alignment.
+                naive = bench
+                    .iter()
+                    .zip(&out)
+                    .map(|(t, m)| compose(&t.timeline(), &m.prompts, &m.spans, &vec![0; m.prompts.len()], pad_frames, Pad::None))
+                    .collect();
             }
             Pad::Merge => merge_targets = out.into_iter().map(|m| m.targets).collect(),
         }
@@ -487,6 +497,7 @@ pub fn run(
         pad_frames,
         pins: pins.name(),
         final_text: final_text.name(),
+        align,
         preset: optimization.preset.name(),
         seed,
         rows,
