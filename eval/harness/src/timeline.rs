@@ -219,6 +219,14 @@ pub struct Row {
     pub fid: f64,
     /// Metres (STMC's table prints centimetres).
     pub transition_distance_m: f64,
+    /// The same displacement averaged over every frame step of the motions (m): their own pace
+    /// in the body's frame, which a transition distance includes. A change of prompt that adds
+    /// nothing to the motion measures about this; a slow motion measures little at every frame.
+    pub mean_step_m: f64,
+    /// The transition distance at each boundary, in the benchmark's order (m; at the quarter
+    /// points of crops measured on their own), so that two runs can be paired boundary by
+    /// boundary.
+    pub transitions_m: Vec<f64>,
     pub foot_skating_ratio: f64,
     pub bone_range_worst_m: f64,
     /// The fastest joint's speed at the 99.9th percentile of the frame steps (m/s).
@@ -261,6 +269,7 @@ fn measure_crops(crops: Vec<Joints>) -> Result<Measured> {
     for joints in crops {
         let n = joints.len();
         m.transitions.extend(transition_distance(&joints, &[n / 4, n / 2, 3 * n / 4]));
+        m.steps.extend(transition_distance(&joints, &(1..n).collect::<Vec<_>>()));
         m.realism.push(Realism::of(&joints, FPS));
         m.speeds.extend(max_joint_speed(&joints, FPS));
         m.crops.push(crop_features(&joints, 0, n)?);
@@ -274,6 +283,8 @@ fn measure_crops(crops: Vec<Joints>) -> Result<Measured> {
 struct Measured {
     crops: Vec<Features>,
     transitions: Vec<f64>,
+    /// Every frame step's displacement in the body's frame.
+    steps: Vec<f64>,
     realism: Vec<Realism>,
     speeds: Vec<f64>,
     target_errors: Vec<f64>,
@@ -356,6 +367,8 @@ fn row(name: &str, evaluator: &Evaluator, texts: &[Vec<f64>], truth: &[Vec<f64>]
         matching_score: (!own.is_empty()).then(|| mean(&own)),
         fid: if truth.len() >= 2 { fid(truth, &motion).max(0.0) } else { 0.0 },
         transition_distance_m: mean(&m.transitions),
+        mean_step_m: mean(&m.steps),
+        transitions_m: m.transitions.clone(),
         foot_skating_ratio: mean(&m.realism.iter().map(|r| r.foot_skating_ratio).collect::<Vec<_>>()),
         bone_range_worst_m: mean(&m.realism.iter().map(|r| r.bone_range_worst_m).collect::<Vec<_>>()),
         speed_p999_m_per_s: quantile(&m.speeds, 0.999).unwrap_or(0.0),
@@ -412,6 +425,7 @@ pub fn run(
                 m.crops.push(crop_features(joints, track.start, track.end)?);
             }
             m.transitions.extend(transition_distance(joints, &t.boundaries()));
+            m.steps.extend(transition_distance(joints, &(1..joints.len()).collect::<Vec<_>>()));
             m.realism.push(Realism::of(joints, FPS));
             m.speeds.extend(max_joint_speed(joints, FPS));
         }
@@ -509,11 +523,11 @@ pub fn run(
 pub fn markdown(report: &Report) -> String {
     let pct = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.1}", 100.0 * v));
     let mut s = String::from(
-        "| Method | crops | R@1 | R@3 | MM-Dist | FID | Transition (cm) | Foot skating | Worst bone range (cm) | Speed p99.9 (m/s) | Target error (cm) | s / timeline |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| Method | crops | R@1 | R@3 | MM-Dist | FID | Transition (cm) | Mean step (cm) | Foot skating | Worst bone range (cm) | Speed p99.9 (m/s) | Target error (cm) | s / timeline |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in &report.rows {
         s += &format!(
-            "| {} | {} | {} | {} | {} | {:.3} | {:.2} | {:.3} | {:.2} | {:.2} | {} | {:.1} |\n",
+            "| {} | {} | {} | {} | {} | {:.3} | {:.2} | {:.2} | {:.3} | {:.2} | {:.2} | {} | {:.1} |\n",
             r.name,
             r.crops,
             pct(r.r_precision_top1),
@@ -521,6 +535,7 @@ pub fn markdown(report: &Report) -> String {
             r.matching_score.map_or("-".to_string(), |m| format!("{m:.3}")),
             r.fid,
             100.0 * r.transition_distance_m,
+            100.0 * r.mean_step_m,
             r.foot_skating_ratio,
             100.0 * r.bone_range_worst_m,
             r.speed_p999_m_per_s,
