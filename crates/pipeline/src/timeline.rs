@@ -465,6 +465,18 @@ fn ric(row: &[f64; FEATURE_DIM], j: usize) -> [f64; 3] {
     }
 }
 
+/// The part's joints in a feature row as offsets from the joint it hangs off ([`ORDER`]; the
+/// legs' from the root's ground point, their `ric` positions themselves): the part's pose as
+/// the stitching carries it from one track to the body of another.
+fn part_offsets(row: &[f64; FEATURE_DIM], part: BodyPart) -> impl Iterator<Item = [f64; 3]> + '_ {
+    let attach = ORDER.iter().find(|(p, _)| *p == part).and_then(|(_, a)| *a);
+    let origin = attach.map_or([0.0; 3], |a| ric(row, a));
+    part.joints().iter().map(move |&j| {
+        let p = ric(row, j);
+        std::array::from_fn(|i| p[i] - origin[i])
+    })
+}
+
 /// Track `track`'s own feature row at timeline frame `t`, its clock shifted by `shifts[track]`
 /// frames (held at its first or last frame beyond what step 1 generated).
 fn own_frame<'a>(prompts: &'a [Features], spans: &[Range<usize>], shifts: &[isize], track: usize, t: usize) -> &'a [f64; FEATURE_DIM] {
@@ -505,13 +517,10 @@ pub fn align(timeline: &Timeline, prompts: &[Features], spans: &[Range<usize>], 
                 if !done[other] {
                     continue;
                 }
-                let attach = ORDER.iter().find(|(p, _)| *p == part).and_then(|(_, a)| *a);
                 for t in change.saturating_sub(pad)..(change + pad).min(timeline.length) {
                     let (a, b) = (own_frame(prompts, spans, &trial, i, t), own_frame(prompts, spans, &trial, other, t));
-                    let (oa, ob) = attach.map_or(([0.0; 3], [0.0; 3]), |j| (ric(a, j), ric(b, j)));
-                    for &j in part.joints() {
-                        let (pa, pb) = (ric(a, j), ric(b, j));
-                        sum += (0..3).map(|k| ((pa[k] - oa[k]) - (pb[k] - ob[k])).powi(2)).sum::<f64>().sqrt();
+                    for (pa, pb) in part_offsets(a, part).zip(part_offsets(b, part)) {
+                        sum += (0..3).map(|k| (pa[k] - pb[k]).powi(2)).sum::<f64>().sqrt();
                     }
                 }
             }
@@ -554,11 +563,8 @@ pub fn compose(timeline: &Timeline, prompts: &[Features], spans: &[Range<usize>]
             let base = ric(&row, a);
             let mut offsets = vec![[0.0; 3]; part.joints().len()];
             for (track, w) in timeline.sources(&assign, part, t, pad, mode) {
-                let from = source(track);
-                let theirs = ric(&from, a);
-                for (o, &j) in offsets.iter_mut().zip(part.joints()) {
-                    let p = ric(&from, j);
-                    (0..3).for_each(|i| o[i] += w * (p[i] - theirs[i]));
+                for (o, d) in offsets.iter_mut().zip(part_offsets(&source(track), part)) {
+                    (0..3).for_each(|i| o[i] += w * d[i]);
                 }
             }
             for (o, &j) in offsets.iter().zip(part.joints()) {

@@ -199,6 +199,11 @@ pub fn transition_distance(joints: &Joints, points: &[usize]) -> Vec<f64> {
         .collect()
 }
 
+/// The same displacement at every frame step of a motion (its own pace in the body's frame).
+fn frame_steps(joints: &Joints) -> Vec<f64> {
+    transition_distance(joints, &(1..joints.len()).collect::<Vec<_>>())
+}
+
 /// A crop `[start, end)` of a motion as features in its own canonical frame.
 fn crop_features(joints: &Joints, start: usize, end: usize) -> Result<Features> {
     let p = Placement::of(&joints.frames[start]);
@@ -269,7 +274,7 @@ fn measure_crops(crops: Vec<Joints>) -> Result<Measured> {
     for joints in crops {
         let n = joints.len();
         m.transitions.extend(transition_distance(&joints, &[n / 4, n / 2, 3 * n / 4]));
-        m.steps.extend(transition_distance(&joints, &(1..n).collect::<Vec<_>>()));
+        m.steps.extend(frame_steps(&joints));
         m.realism.push(Realism::of(&joints, FPS));
         m.speeds.extend(max_joint_speed(&joints, FPS));
         m.crops.push(crop_features(&joints, 0, n)?);
@@ -425,7 +430,7 @@ pub fn run(
                 m.crops.push(crop_features(joints, track.start, track.end)?);
             }
             m.transitions.extend(transition_distance(joints, &t.boundaries()));
-            m.steps.extend(transition_distance(joints, &(1..joints.len()).collect::<Vec<_>>()));
+            m.steps.extend(frame_steps(joints));
             m.realism.push(Realism::of(joints, FPS));
             m.speeds.extend(max_joint_speed(joints, FPS));
         }
