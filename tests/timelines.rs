@@ -40,6 +40,26 @@ fn a_timeline_beyond_a_canvas_joins_its_windows_and_bad_timelines_fail_cleanly()
     let worst = pelvis.fold(0.0, f64::max);
     assert!(worst < 0.3, "the pelvis strays {worst} m from the stitched path");
     assert!(out.join("prompt-1.npy").is_file() && out.join("report.json").is_file() && out.join("motion.html").is_file());
+    // prompts.json places each prompt's own motion on the timeline: the stitched left arm is
+    // the raise's own (its forearm's length, any facing) at frame t + shift - span[0].
+    let placed: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("prompts.json")).unwrap()).unwrap();
+    assert_eq!(placed[1]["span"], serde_json::json!([50, 170]), "{placed}");
+    let (span0, shift) = (placed[1]["span"][0].as_i64().unwrap(), placed[1]["shift"].as_i64().unwrap());
+    let raise = read_joints(&out.join("prompt-1.npy")).unwrap();
+    let forearm = |j: &Joints, t: usize| {
+        let (a, b) = (j.frames[t][18], j.frames[t][20]);
+        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+    };
+    let upper = |j: &Joints, t: usize| {
+        let (a, b) = (j.frames[t][9], j.frames[t][20]);
+        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+    };
+    let off_by = |k: i64| {
+        (75..145).map(|t| (upper(&stitched, t) - upper(&raise, (t as i64 + shift - span0 + k) as usize)).abs()).fold(0.0, f64::max)
+    };
+    assert!(off_by(0) < 1e-4, "the raise's own wrist at its placed frame: {} m off", off_by(0));
+    assert!(off_by(5) > 1e-3, "five frames off, the wrist is elsewhere: the check can fail");
+    assert!((forearm(&stitched, 100) - forearm(&raise, (100 + shift - span0) as usize)).abs() < 1e-4);
 
     let bad = dir.path().join("bad.json");
     std::fs::write(

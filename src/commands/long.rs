@@ -49,6 +49,8 @@ pub fn run(a: &GenerateArgs, control: Option<ControlInput>, length: usize, backe
     let per_window = optimization.planned_iterations(config.steps);
     let seeds: Vec<u64> = (0..a.repeats as u64).map(|r| a.seed + r).collect();
     let mut own: Vec<Vec<maskcontrol_motion::Joints>> = vec![];
+    // Where each prompt's step-1 motion sits on the timeline: its span and its clock's shift.
+    let mut placed: Vec<serde_json::Value> = vec![];
     let (motions, stitched): (Vec<LongMotion>, Vec<Option<maskcontrol_motion::Joints>>) = match &timeline {
         Some(t) => {
             let requests: Vec<TimelineRequest> = seeds
@@ -68,6 +70,15 @@ pub fn run(a: &GenerateArgs, control: Option<ControlInput>, length: usize, backe
             let out = generator.generate_timelines(&requests, &config, !a.no_regularizer, &optimization, &mut |t| bar.inc(t.iterations))?;
             bar.finish_and_clear();
             own = out.iter().map(|m| m.prompts.iter().map(maskcontrol_motion::recover_from_ric).collect()).collect();
+            placed = out
+                .iter()
+                .map(|m| {
+                    let tracks = m.spans.iter().zip(&m.shifts).enumerate();
+                    serde_json::json!(tracks
+                        .map(|(k, (span, shift))| serde_json::json!({"track": k, "file": format!("prompt-{k}.npy"), "span": [span.start, span.end], "shift": shift}))
+                        .collect::<Vec<_>>())
+                })
+                .collect();
             out.into_iter().map(|m| (m.motion, Some(m.stitched))).unzip()
         }
         None => {
@@ -100,6 +111,10 @@ pub fn run(a: &GenerateArgs, control: Option<ControlInput>, length: usize, backe
         // Step 1's motion of each prompt alone, over its span and the pads around it.
         for (k, j) in own.get(i).into_iter().flatten().enumerate() {
             write_joints(&dir.join(format!("prompt-{k}.npy")), j)?;
+        }
+        if let Some(p) = placed.get(i) {
+            // Frame t of the timeline shows frame t + shift - span[0] of prompt-K.npy.
+            write_text_atomic(&dir.join("prompts.json"), &serde_json::to_string_pretty(p)?)?;
         }
         if a.bvh {
             super::export::write_bvh_file(&m.joints, &dir.join("motion.bvh"))?;
