@@ -1,0 +1,92 @@
+#!/usr/bin/env python3
+"""Issue 39: what moves at a layer's boundaries (an upper-body track starting or stopping over
+the legs' track), from `generate --timeline` output folders.
+
+At every layer boundary `c` the frame step `c - 1 -> c` (each joint's displacement in the
+body's own frame, summed and divided by 22 as the transition distance is) split into the
+layer's arm joints and all the others, for the final motion (`joints.npy`) and the stitched one
+(`stitched.npy`); and the arm's parts of it: the cross-fade's share (the two sources' arm
+offsets from the upper spine apart, over the 20-frame pad) and each source's own arm step
+(from `prompt-K.npy`, placed by `prompts.json`).
+
+    python3 scripts/timeline-layer-steps.py OUT_DIR [OUT_DIR ...]
+
+The body frame here is the root's ground point and the facing of the hips and shoulders, close
+to the harness's but not its code, so the totals differ from `eval timeline`'s in the second
+decimal.
+"""
+import json
+import sys
+
+import numpy as np
+
+ARMS = {"left_arm": [13, 16, 18, 20], "right_arm": [14, 17, 19, 21]}
+PAD = 10
+
+
+def body_frame(joints):
+    """(T, 22, 3) joints, each frame root-relative and turned to face +Z."""
+    x = joints - joints[:, :1, :] * np.array([1.0, 0.0, 1.0])
+    x[:, :, 1] -= joints[:, :1, 1]
+    across = (joints[:, 2] - joints[:, 1]) + (joints[:, 17] - joints[:, 16])
+    across[:, 1] = 0.0
+    across /= np.linalg.norm(across, axis=1, keepdims=True) + 1e-9
+    forward = np.cross(across, np.array([0.0, 1.0, 0.0]))
+    angle = np.arctan2(forward[:, 0], forward[:, 2])
+    c, s = np.cos(-angle)[:, None], np.sin(-angle)[:, None]
+    out = x.copy()
+    out[:, :, 0] = c * x[:, :, 0] + s * x[:, :, 2]
+    out[:, :, 2] = -s * x[:, :, 0] + c * x[:, :, 2]
+    return out
+
+
+def boundaries(folder):
+    t = json.load(open(f"{folder}/timeline.json"))
+    placed = json.load(open(f"{folder}/prompts.json"))
+    motions = {k: body_frame(np.load(f"{folder}/{k}.npy")) for k in ("joints", "stitched")}
+    prompts = [body_frame(np.load(f"{folder}/{p['file']}")) for p in placed]
+
+    def own(k, frame):
+        p = placed[k]
+        return prompts[k][min(max(frame + p["shift"] - p["span"][0], 0), len(prompts[k]) - 1)]
+
+    legs = [i for i, tr in enumerate(t["tracks"]) if "legs" in tr["body_parts"]]
+    for i, track in enumerate(t["tracks"]):
+        arm = [j for part, js in ARMS.items() if part in track["body_parts"] for j in js]
+        if i in legs or not arm:
+            continue
+        for c in (track["start"], track["end"]):
+            if not 0 < c < t["length"]:
+                continue
+            base = next(b for b in legs if t["tracks"][b]["start"] < c <= t["tracks"][b]["end"] or t["tracks"][b]["start"] <= c < t["tracks"][b]["end"])
+            row = {}
+            for name, m in motions.items():
+                step = np.linalg.norm(m[c] - m[c - 1], axis=1)
+                row[name] = (step[arm].sum() / 22, np.delete(step, arm).sum() / 22)
+
+            def offsets(k, frame):
+                pose = own(k, frame)
+                return pose[arm] - pose[9]
+
+            a0, a1, b0, b1 = offsets(base, c - 1), offsets(base, c), offsets(i, c - 1), offsets(i, c)
+            gap = np.linalg.norm((b0 + b1) / 2 - (a0 + a1) / 2, axis=1).sum()
+            row["fade"] = gap / (2 * PAD) / 22
+            row["base own"] = np.linalg.norm(a1 - a0, axis=1).sum() / 22
+            row["layer own"] = np.linalg.norm(b1 - b0, axis=1).sum() / 22
+            yield row
+
+
+def main():
+    rows = [r for folder in sys.argv[1:] for r in boundaries(folder)]
+    if not rows:
+        raise SystemExit("no layer boundaries in these folders (give generate --timeline outputs)")
+    print(f"{len(rows)} layer boundaries in {len(sys.argv) - 1} folders (cm, per frame, over 22 joints)")
+    for name in ("joints", "stitched"):
+        arm, rest = (100 * np.mean([r[name][k] for r in rows]) for k in (0, 1))
+        print(f"  {name}.npy: the layer's arm joints {arm:.2f} + the other joints {rest:.2f} = {arm + rest:.2f}")
+    share = {k: 100 * np.mean([r[k] for r in rows]) for k in ("fade", "base own", "layer own")}
+    print(f"  the arm's: the cross-fade's share {share['fade']:.2f}; the base track's own arm step {share['base own']:.2f}, the layer's {share['layer own']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
