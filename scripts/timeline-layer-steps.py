@@ -12,8 +12,9 @@ offsets from the upper spine apart, over the 20-frame pad) and each source's own
     python3 scripts/timeline-layer-steps.py OUT_DIR [OUT_DIR ...]
 
 The body frame here is the root's ground point and the facing of the hips and shoulders, close
-to the harness's but not its code, so the totals differ from `eval timeline`'s in the second
-decimal.
+to the harness's but not its code, and `generate` seeds each folder on its own, so the totals
+are not `eval timeline`'s (the 43 test timelines with a layer under `fast`: 1.65 cm here, 1.54
+in the harness's run); compare the parts within one set of folders.
 """
 import json
 import sys
