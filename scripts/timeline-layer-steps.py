@@ -11,10 +11,10 @@ offsets from the upper spine apart, over the 20-frame pad) and each source's own
 
     python3 scripts/timeline-layer-steps.py OUT_DIR [OUT_DIR ...]
 
-The body frame here is the root's ground point and the facing of the hips and shoulders, close
-to the harness's but not its code, and `generate` seeds each folder on its own, so the totals
-are not `eval timeline`'s (the 43 test timelines with a layer under `fast`: 1.65 cm here, 1.54
-in the harness's run); compare the parts within one set of folders.
+The body frame is the harness's (the root's ground point, the hips' and shoulders' facing),
+written again here. To measure the harness's own motions, generate benchmark timeline k with
+`--seed 1000k` (its seed 0) and its settings: the 43 test timelines with a layer under `fast`
+give 1.55 cm at their layer boundaries here against 1.54 in the harness's run.
 """
 import json
 import sys
