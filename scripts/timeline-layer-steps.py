@@ -9,15 +9,19 @@ layer's arm joints and all the others, for the final motion (`joints.npy`) and t
 offsets from the upper spine apart, over the 20-frame pad) and each source's own arm step
 (from `prompt-K.npy`, placed by `prompts.json`).
 
-    python3 scripts/timeline-layer-steps.py OUT_DIR [OUT_DIR ...]
+    python3 scripts/timeline-layer-steps.py OUT_DIR [OUT_DIR ...] [--joined DIR [DIR ...]]
+
+`--joined` gives, in the same order, one folder per timeline holding the joined text's motion
+(`generate --text "<the prompts joined with and>" --length L`, its `joints.npy`): its steps at
+the same boundaries split the same way, and ours' paired against them.
 
 The body frame is the harness's (the root's ground point, the hips' and shoulders' facing),
 written again here. To measure the harness's own motions, generate benchmark timeline k with
 `--seed 1000k` (its seed 0) and its settings: the 43 test timelines with a layer under `fast`
 give 1.55 cm at their layer boundaries here against 1.54 in the harness's run.
 """
+import argparse
 import json
-import sys
 
 import numpy as np
 
@@ -41,10 +45,12 @@ def body_frame(joints):
     return out
 
 
-def boundaries(folder):
+def boundaries(folder, joined=None):
     t = json.load(open(f"{folder}/timeline.json"))
     placed = json.load(open(f"{folder}/prompts.json"))
     motions = {k: body_frame(np.load(f"{folder}/{k}.npy")) for k in ("joints", "stitched")}
+    if joined:
+        motions["joined"] = body_frame(np.load(f"{joined}/joints.npy"))
     prompts = [body_frame(np.load(f"{folder}/{p['file']}")) for p in placed]
 
     def own(k, frame):
@@ -78,13 +84,25 @@ def boundaries(folder):
 
 
 def main():
-    rows = [r for folder in sys.argv[1:] for r in boundaries(folder)]
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("folders", nargs="+")
+    ap.add_argument("--joined", nargs="+", default=[])
+    args = ap.parse_args()
+    if args.joined and len(args.joined) != len(args.folders):
+        raise SystemExit(f"--joined: {len(args.joined)} folders for {len(args.folders)} timelines")
+    pairs = zip(args.folders, args.joined or [None] * len(args.folders))
+    rows = [r for folder, joined in pairs for r in boundaries(folder, joined)]
     if not rows:
         raise SystemExit("no layer boundaries in these folders (give generate --timeline outputs)")
-    print(f"{len(rows)} layer boundaries in {len(sys.argv) - 1} folders (cm, per frame, over 22 joints)")
-    for name in ("joints", "stitched"):
+    print(f"{len(rows)} layer boundaries in {len(args.folders)} folders (cm, per frame, over 22 joints)")
+    names = ("joints", "stitched", "joined") if args.joined else ("joints", "stitched")
+    for name in names:
         arm, rest = (100 * np.mean([r[name][k] for r in rows]) for k in (0, 1))
-        print(f"  {name}.npy: the layer's arm joints {arm:.2f} + the other joints {rest:.2f} = {arm + rest:.2f}")
+        print(f"  {name}: the layer's arm joints {arm:.2f} + the other joints {rest:.2f} = {arm + rest:.2f}")
+    if args.joined:
+        for k, part in ((0, "the arm joints"), (1, "the other joints")):
+            d = np.array([r["joints"][k] - r["joined"][k] for r in rows])
+            print(f"  ours against the joined text, paired, {part}: {100 * d.mean():+.2f} ± {100 * d.std(ddof=1) / np.sqrt(len(d)):.2f}")
     share = {k: 100 * np.mean([r[k] for r in rows]) for k in ("fade", "base own", "layer own")}
     print(f"  the arm's: the cross-fade's share {share['fade']:.2f}; the base track's own arm step {share['base own']:.2f}, the layer's {share['layer own']:.2f}")
 
