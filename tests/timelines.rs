@@ -5,6 +5,7 @@ mod common;
 
 use common::*;
 use maskcontrol_data::humanml3d::read_joints;
+use maskcontrol_metrics::control::distance;
 use maskcontrol_metrics::realism::max_joint_speed;
 use maskcontrol_motion::Joints;
 
@@ -46,14 +47,8 @@ fn a_timeline_beyond_a_canvas_joins_its_windows_and_bad_timelines_fail_cleanly()
     assert_eq!(placed[1]["span"], serde_json::json!([50, 170]), "{placed}");
     let (span0, shift) = (placed[1]["span"][0].as_i64().unwrap(), placed[1]["shift"].as_i64().unwrap());
     let raise = read_joints(&out.join("prompt-1.npy")).unwrap();
-    let forearm = |j: &Joints, t: usize| {
-        let (a, b) = (j.frames[t][18], j.frames[t][20]);
-        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-    };
-    let upper = |j: &Joints, t: usize| {
-        let (a, b) = (j.frames[t][9], j.frames[t][20]);
-        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-    };
+    let forearm = |j: &Joints, t: usize| distance(j.frames[t][18], j.frames[t][20]);
+    let upper = |j: &Joints, t: usize| distance(j.frames[t][9], j.frames[t][20]);
     let off_by = |k: i64| {
         (75..145).map(|t| (upper(&stitched, t) - upper(&raise, (t as i64 + shift - span0 + k) as usize)).abs()).fold(0.0, f64::max)
     };
