@@ -11,6 +11,10 @@ offsets from the upper spine apart, over the 20-frame pad) and each source's own
 
     python3 scripts/timeline-layer-steps.py OUT_DIR [OUT_DIR ...] [--joined DIR [DIR ...]]
 
+A boundary is counted once per layer track that changes there (two arms changing at one frame
+count twice, where `eval timeline` lists the frame once); one where a legs track also starts or
+ends is a legs handover and left out, as in timeline-boundaries.py.
+
 `--joined` gives, in the same order, one folder per timeline holding the joined text's motion
 (`generate --text "<the prompts joined with and>" --length L`, its `joints.npy`): its steps at
 the same boundaries split the same way, and ours' paired against them.
@@ -63,9 +67,11 @@ def boundaries(folder, joined=None):
         if i in legs or not arm:
             continue
         for c in (track["start"], track["end"]):
-            if not 0 < c < t["length"]:
+            # A layer's boundary where no legs track starts or ends (timeline-boundaries.py's
+            # "layer on / off"; one that is both is a legs handover there).
+            if not 0 < c < t["length"] or any(c in (t["tracks"][b]["start"], t["tracks"][b]["end"]) for b in legs):
                 continue
-            base = next(b for b in legs if t["tracks"][b]["start"] < c <= t["tracks"][b]["end"] or t["tracks"][b]["start"] <= c < t["tracks"][b]["end"])
+            base = next(b for b in legs if t["tracks"][b]["start"] < c < t["tracks"][b]["end"])
             row = {}
             for name, m in motions.items():
                 step = np.linalg.norm(m[c] - m[c - 1], axis=1)
