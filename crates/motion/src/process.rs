@@ -60,9 +60,11 @@ pub fn process(joints: &Joints, options: &ProcessOptions) -> Result<(Features, J
 
 /// HumanML3D features of joints already in the features' own frame, as [`crate::recover_from_ric`]
 /// gives them (frame 0's root at the origin and facing +Z, the floor at `y = 0`): nothing is
-/// re-posed or moved, the facing is taken per frame ([`Facing::Exact`]) and a last frame is
-/// extrapolated at the motion's final velocity, so that there is one feature frame per joint
-/// frame and `recover_from_ric` of the result gives the joints back. Contacts are HumanML3D's
+/// re-posed or moved, the facing is HumanML3D's smoothed one ([`Facing::Smoothed`], as the data
+/// the models learnt from; the round trip is exact either way, since the ric positions are
+/// rotated back by the same facing) and a last frame is extrapolated at the motion's final
+/// velocity, so that there is one feature frame per joint frame and `recover_from_ric` of the
+/// result gives the joints back. Contacts are HumanML3D's
 /// speed test. For a motion changed after decoding (the body stage), whose decoded rotations,
 /// velocities and contacts no longer describe it.
 pub fn features_in_place(joints: &Joints) -> Result<Features, MotionError> {
