@@ -12,7 +12,6 @@ use maskcontrol_motion::tensor::recover_from_ric;
 use maskcontrol_motion::ControlTargets;
 use maskcontrol_motion::FEATURE_DIM;
 use maskcontrol_pipeline::model_dir::{copy_component, set_base, set_text_encoder, write_component, Component, ModelDir};
-use maskcontrol_pipeline::LengthRule;
 use maskcontrol_regularizer::masks::sample_masks;
 use maskcontrol_regularizer::signal::current_from_ids;
 use maskcontrol_regularizer::{control_signal, ControlBranch, ControlGuidance, ControlMode, LogitsRegularizerConfig};
@@ -83,15 +82,6 @@ pub struct ControlSection {
     pub full_mask: f64,
 }
 
-/// Retimed copies of the training clips (issue 37: more paths and paces of the same real
-/// motions; see [`maskcontrol_motion::retime`]).
-#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct RetimeSection {
-    /// One copy of each training sample per speed (2: twice as fast; none: no copies).
-    pub speeds: Vec<f64>,
-}
-
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RegularizerTrainConfig {
@@ -103,8 +93,6 @@ pub struct RegularizerTrainConfig {
     pub data: CaptionedData,
     pub control: ControlSection,
     pub loss: RegularizerLoss,
-    #[serde(default)]
-    pub retime: RetimeSection,
     pub optim: OptimSection,
     pub run: RunSection,
 }
@@ -116,9 +104,6 @@ impl RegularizerTrainConfig {
             return Err(TrainError::Config(format!("{origin}: batch_size and iterations must be positive")));
         }
         c.data.check(true, origin)?;
-        if let Some(bad) = c.retime.speeds.iter().find(|v| !(**v > 0.0 && v.is_finite())) {
-            return Err(TrainError::Config(format!("{origin}: [retime] speeds holds {bad}; give finite factors above 0")));
-        }
         if !(c.loss.guidance >= 1.0 && c.loss.guidance.is_finite()) {
             return Err(TrainError::Config(format!("{origin}: [loss] guidance is {}; give a scale of at least 1", c.loss.guidance)));
         }
@@ -169,16 +154,9 @@ impl RegularizerTask {
             finetune: None,
             run: config.run.clone(),
         };
-        let mut shared = Shared::load(&t2m, ControlBranch::NAME, base_config.num_codes, base_config.text_dim, true, device)?;
-        let vq = folder.load_vq(device)?;
-        if !config.retime.speeds.is_empty() {
-            let lengths =
-                LengthRule { min_frames: config.data.min_frames, max_frames: config.data.max_frames, multiple: vq.downsampling() };
-            let inner = device.clone().inner();
-            shared.train.add_retimed_copies(&vq, &shared.normalizer, &config.retime.speeds, lengths, &inner)?;
-        }
+        let shared = Shared::load(&t2m, ControlBranch::NAME, base_config.num_codes, base_config.text_dim, true, device)?;
         let base = folder.load::<MaskTransformer>(device)?.freeze();
-        let des = DifferentiableExpectation::new(vq, &shared.normalizer, device);
+        let des = DifferentiableExpectation::new(folder.load_vq(device)?, &shared.normalizer, device);
         let base_sha256 = folder.entry(MaskTransformer::NAME)?.sha256.clone().map_or_else(
             || maskcontrol_pipeline::weights::sha256_file(&folder.root.join(&folder.entry(MaskTransformer::NAME)?.weights)),
             Ok,
@@ -368,14 +346,12 @@ mod tests {
             ("regularizer.toml", include_str!("../../configs/cpu/regularizer.toml")),
             ("regularizer-straight-through.toml", include_str!("../../configs/cpu/regularizer-straight-through.toml")),
             ("regularizer-guided.toml", include_str!("../../configs/cpu/regularizer-guided.toml")),
-            ("regularizer-guided-retimed.toml", include_str!("../../configs/cpu/regularizer-retimed.toml")),
             ("paper/regularizer.toml", include_str!("../../configs/paper/regularizer.toml")),
         ] {
             let c = RegularizerTrainConfig::parse(text, name).unwrap_or_else(|e| panic!("{name}: {e}"));
             let straight = name.contains("straight") || name.contains("guided");
             assert_eq!(c.loss.decode == ControlDecode::StraightThrough, straight, "{name}");
             assert_eq!(c.loss.guidance, if name.contains("guided") { 4.0 } else { 1.0 }, "{name}");
-            assert_eq!(c.retime.speeds.len(), if name.contains("retimed") { 2 } else { 0 }, "{name}");
         }
     }
 
@@ -394,18 +370,6 @@ mod tests {
     #[test]
     fn a_guidance_below_one_is_refused() {
         assert_eq!(check_refusals("temperature = 1.0", "guidance", &["0.5", "nan", "inf"], "4.0").loss.guidance, 4.0);
-    }
-
-    #[test]
-    fn a_retime_speed_that_is_not_above_zero_is_refused() {
-        let text = include_str!("../../configs/cpu/regularizer-straight-through.toml");
-        let with = |speeds: &str| text.replacen("[optim]", &format!("[retime]\nspeeds = {speeds}\n\n[optim]"), 1);
-        for bad in ["[0.0]", "[1.25, -1.0]", "[nan]", "[inf]"] {
-            let e = RegularizerTrainConfig::parse(&with(bad), "bad.toml").expect_err(bad).to_string();
-            assert!(e.contains("bad.toml") && e.contains("speeds"), "{bad}: {e}");
-        }
-        assert_eq!(RegularizerTrainConfig::parse(&with("[0.8, 1.25]"), "good.toml").unwrap().retime.speeds, vec![0.8, 1.25]);
-        assert!(RegularizerTrainConfig::parse(text, "plain.toml").unwrap().retime.speeds.is_empty());
     }
 
     #[test]

@@ -14,7 +14,7 @@ use std::path::Path;
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use maskcontrol_data::humanml3d::{Dataset, Split, FPS};
-use maskcontrol_motion::{retime, Features, Normalizer, FEATURE_DIM};
+use maskcontrol_motion::{Features, Normalizer, FEATURE_DIM};
 use maskcontrol_rvq::RvqVae;
 use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
@@ -95,9 +95,13 @@ impl TextMotion {
                 if !lengths.keeps_clip(frames.len()) || usable == 0 || caps.is_empty() {
                     return Ok(());
                 }
+                let f = normalizer.normalize(&Features { frames: frames[..usable].to_vec() });
+                let x = Tensor::<3>::from_data(TensorData::new(f.to_flat(), [1, usable, FEATURE_DIM]), device);
+                let ids = ints(vq.encode(x))?;
+                let layers = vq.num_quantizers();
                 samples.push(Sample {
                     id: name,
-                    tokens: tokens_of(&vq, normalizer, &frames[..usable], device)?,
+                    tokens: ids.chunks(layers).map(<[i64]>::to_vec).collect(),
                     captions: caps,
                     frames: usable,
                     features: keep_features.then(|| frames[..usable].iter().flatten().map(|v| *v as f32).collect()),
@@ -129,43 +133,6 @@ impl TextMotion {
         clips.shuffle(&mut ChaCha8Rng::seed_from_u64(SHARE_SEED));
         let kept: BTreeSet<String> = clips.iter().take((share * clips.len() as f64).ceil() as usize).cloned().collect();
         self.samples.retain(|s| kept.contains(&original(&clip(&s.id))));
-    }
-
-    /// Add a copy of every sample that keeps its features at each of `speeds` (its motion
-    /// played that many times as fast, [`retime`]), re-tokenized, with the original's captions;
-    /// a copy longer than the rule's longest clip keeps its first `max_frames`, one shorter than
-    /// its shortest is left out. Issue 37: more paths and paces of the same real motions.
-    pub fn add_retimed_copies(
-        &mut self,
-        vq: &RvqVae,
-        normalizer: &Normalizer,
-        speeds: &[f64],
-        lengths: LengthRule,
-        device: &Device,
-    ) -> Result<()> {
-        let vq = vq.valid();
-        let mut copies = Vec::new();
-        for s in self.samples.iter().filter(|s| s.features.is_some()) {
-            let raw =
-                Features::from_flat(s.features.as_deref().unwrap_or_default()).map_err(|e| TrainError::Config(format!("{}: {e}", s.id)))?;
-            for &speed in speeds {
-                let mut features = retime(&raw, speed).map_err(|e| TrainError::Config(format!("{} at speed {speed}: {e}", s.id)))?;
-                let usable = lengths.whole_tokens(features.len().min(lengths.max_frames));
-                if usable < lengths.min_frames {
-                    continue;
-                }
-                features.frames.truncate(usable);
-                copies.push(Sample {
-                    id: format!("{}~x{speed}", s.id),
-                    tokens: tokens_of(&vq, normalizer, &features.frames, device)?,
-                    captions: s.captions.clone(),
-                    frames: usable,
-                    features: Some(features.to_flat()),
-                });
-            }
-        }
-        self.samples.extend(copies);
-        Ok(())
     }
 
     /// A random training batch: random samples, random captions, MoMask's random crops.
@@ -226,14 +193,6 @@ impl Batch {
     pub fn text_tensor(&self, dim: usize, device: &Device) -> Tensor<2> {
         Tensor::from_data(TensorData::new(self.text.clone(), [self.size(), dim]), device)
     }
-}
-
-/// The tokenizer's `[tokens][layers]` code ids of raw feature frames.
-fn tokens_of(vq: &RvqVae, normalizer: &Normalizer, frames: &[[f64; FEATURE_DIM]], device: &Device) -> Result<Vec<Vec<i64>>> {
-    let f = normalizer.normalize(&Features { frames: frames.to_vec() });
-    let x = Tensor::<3>::from_data(TensorData::new(f.to_flat(), [1, frames.len(), FEATURE_DIM]), device);
-    let ids = ints(vq.encode(x))?;
-    Ok(ids.chunks(vq.num_quantizers()).map(<[i64]>::to_vec).collect())
 }
 
 /// The error of a split without a usable captioned motion.

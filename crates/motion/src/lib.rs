@@ -21,7 +21,7 @@ pub mod targets;
 pub mod tensor;
 
 pub use features::{recover_from_ric, FeatureMoments, Features, Joints, Normalizer, Pose, FEATURE_DIM, MOMASK_FEAT_BIAS};
-pub use process::{features_in_place, joints_to_features, retime, Facing, ProcessOptions};
+pub use process::{features_in_place, joints_to_features, Facing, ProcessOptions};
 pub use skeleton::{joint_index, JOINT_NAMES, NUM_JOINTS};
 pub use targets::ControlTargets;
 

@@ -78,33 +78,6 @@ pub fn features_in_place(joints: &Joints) -> Result<Features, MotionError> {
     features_of_positions(&extended, &ProcessOptions { facing: Facing::Smoothed, uniform_skeleton: false, ..ProcessOptions::default() })
 }
 
-/// The motion of `features` played `speed` times as fast at the same frame rate (a speed
-/// augmentation: the same path, poses and order at another pace). Its joints
-/// ([`crate::recover_from_ric`]) are sampled every `speed` frames by linear interpolation and
-/// re-featured by [`features_in_place`], so velocities, rotations and foot contacts describe
-/// the new pace. `N` frames give `floor((N - 1) / speed) + 1`.
-pub fn retime(features: &Features, speed: f64) -> Result<Features, MotionError> {
-    if !(speed > 0.0 && speed.is_finite()) {
-        return Err(MotionError::Shape(format!("a speed of {speed}; give a finite factor above 0")));
-    }
-    let joints = crate::features::recover_from_ric(features);
-    let f = &joints.frames;
-    if f.len() < 2 {
-        return Err(MotionError::TooShort { frames: f.len(), needed: 2 });
-    }
-    let last = f.len() - 1;
-    let count = (last as f64 / speed + 1e-9).floor() as usize + 1;
-    let frames = (0..count)
-        .map(|k| {
-            let t = (k as f64 * speed).min(last as f64);
-            let i = (t.floor() as usize).min(last - 1);
-            let w = t - i as f64;
-            std::array::from_fn(|j| crate::quat::lerp(f[i][j], f[i + 1][j], w))
-        })
-        .collect();
-    features_in_place(&Joints { frames })
-}
-
 /// The features of `N` frames of placed joints: `N - 1` frames (velocities are forward differences).
 fn features_of_positions(positions: &Joints, options: &ProcessOptions) -> Result<Features, MotionError> {
     let p = &positions.frames;

@@ -118,28 +118,3 @@ fn joints_features_joints_round_trip() {
         assert!(max_joint_error(&back, &original) <= 1e-4);
     }
 }
-
-#[test]
-fn a_retimed_motion_keeps_its_poses_at_the_new_pace() {
-    let features = fixture_features();
-    let joints = recover_from_ric(&features);
-    let n = joints.len();
-    for (speed, frames) in [(2.0, (n - 1) / 2 + 1), (0.8, ((n - 1) as f64 / 0.8).floor() as usize + 1), (1.0, n)] {
-        let faster = maskcontrol_motion::retime(&features, speed).unwrap();
-        assert_eq!(faster.len(), frames, "speed {speed}");
-        let back = recover_from_ric(&faster);
-        // Frame k shows the original's time k * speed: exact where that is a whole frame.
-        let k_step = if speed == 0.8 { 5 } else { 1 };
-        let (kept, original): (Vec<_>, Vec<_>) =
-            (0..frames).step_by(k_step).map(|k| (back.frames[k], joints.frames[(k as f64 * speed).round() as usize])).unzip();
-        let err = max_joint_error(&Joints { frames: kept }, &Joints { frames: original });
-        assert!(err <= 1e-4, "speed {speed}: {err} m");
-    }
-    // Half as many frames for the same path: the root moves twice as far per frame.
-    let step = |f: &Features| f.frames.iter().map(|x| x[1].hypot(x[2])).sum::<f64>() / f.len() as f64;
-    let ratio = step(&maskcontrol_motion::retime(&features, 2.0).unwrap()) / step(&features);
-    assert!((1.8..2.2).contains(&ratio), "root speed ratio {ratio}");
-    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
-        assert!(maskcontrol_motion::retime(&features, bad).is_err(), "{bad}");
-    }
-}
